@@ -1,0 +1,1 @@
+"""A simulated Parrot Mambo that speaks MAVLink like PX4, for testing offboard control."""

@@ -1,0 +1,148 @@
+"""Unit quaternions: Hamilton product, scalar first, rotating body FRD -> NED.
+
+q = [q0, q1, q2, q3] = [cos(beta/2), r sin(beta/2)] (paper Section II.A); a body vector
+r_B maps to the inertial frame as [0, r_I] = q (x) [0, r_B] (x) q*. This is the order of
+MAVLink's ATTITUDE_QUATERNION q1..q4 and SET_ATTITUDE_TARGET.q.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from ude_offboard.control.vec import Vec3, cross, dot, norm
+
+Quat = tuple[float, float, float, float]
+
+IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+
+
+def quat(q: Sequence[float]) -> Quat:
+    """Coerce any length-4 sequence of numbers to a float tuple (ValueError otherwise)."""
+    if len(q) != 4:
+        raise ValueError(f"expected a quaternion of length 4, found length {len(q)}")
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+
+
+def multiply(q: Quat, p: Quat) -> Quat:
+    """q (x) p = [q0 p0 - qv.pv, q0 pv + p0 qv + qv x pv] (paper Section II.A)."""
+    q0, q1, q2, q3 = q
+    p0, p1, p2, p3 = p
+    return (
+        q0 * p0 - q1 * p1 - q2 * p2 - q3 * p3,
+        q0 * p1 + q1 * p0 + q2 * p3 - q3 * p2,
+        q0 * p2 - q1 * p3 + q2 * p0 + q3 * p1,
+        q0 * p3 + q1 * p2 - q2 * p1 + q3 * p0,
+    )
+
+
+def conjugate(q: Quat) -> Quat:
+    return (q[0], -q[1], -q[2], -q[3])
+
+
+def qnorm(q: Quat) -> float:
+    return math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+
+
+def normalize(q: Quat) -> Quat:
+    """Scale to unit norm; the zero quaternion (no attitude) maps to the identity."""
+    n = qnorm(q)
+    if n == 0.0 or not math.isfinite(n):
+        return IDENTITY
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def rotate(q: Quat, v: Vec3) -> Vec3:
+    """Body -> inertial: q (x) [0, v] (x) q*, expanded to avoid two full products."""
+    w = q[0]
+    u = (q[1], q[2], q[3])
+    t = cross(u, v)
+    t = (2.0 * t[0], 2.0 * t[1], 2.0 * t[2])
+    c = cross(u, t)
+    return (v[0] + w * t[0] + c[0], v[1] + w * t[1] + c[1], v[2] + w * t[2] + c[2])
+
+
+def rotate_inverse(q: Quat, v: Vec3) -> Vec3:
+    """Inertial -> body: q* (x) [0, v] (x) q."""
+    return rotate(conjugate(q), v)
+
+
+def from_axis_angle(axis: Vec3, angle_rad: float) -> Quat:
+    n = norm(axis)
+    if n == 0.0:
+        return IDENTITY
+    s = math.sin(0.5 * angle_rad) / n
+    return (math.cos(0.5 * angle_rad), axis[0] * s, axis[1] * s, axis[2] * s)
+
+
+def to_axis_angle(q: Quat) -> tuple[Vec3, float]:
+    """Axis and angle in [0, 2 pi); the axis is (1, 0, 0) for the identity."""
+    q = normalize(q)
+    s = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if s < 1e-12:
+        return (1.0, 0.0, 0.0), 0.0
+    angle = 2.0 * math.atan2(s, q[0])
+    return (q[1] / s, q[2] / s, q[3] / s), angle
+
+
+def exp_map(omega: Vec3, dt_s: float) -> Quat:
+    """Rotation of a constant body rate omega over dt: exp([0, omega dt / 2]).
+
+    Integrating eq (3) as q(t+dt) = q(t) (x) exp_map(omega, dt) keeps q on S^3 exactly,
+    which an Euler step of (3) does not.
+    """
+    half = 0.5 * dt_s
+    hx, hy, hz = omega[0] * half, omega[1] * half, omega[2] * half
+    theta = math.sqrt(hx * hx + hy * hy + hz * hz)
+    if theta < 1e-8:
+        # Taylor: sin(t)/t = 1 - t^2/6, exact to double precision here.
+        k = 1.0 - theta * theta / 6.0
+        return (1.0 - 0.5 * theta * theta, hx * k, hy * k, hz * k)
+    k = math.sin(theta) / theta
+    return (math.cos(theta), hx * k, hy * k, hz * k)
+
+
+def integrate(q: Quat, omega_body: Vec3, dt_s: float) -> Quat:
+    """One step of eq (3) with a body rate held constant over dt, renormalized."""
+    return normalize(multiply(q, exp_map(omega_body, dt_s)))
+
+
+def derivative(q: Quat, omega_body: Vec3) -> Quat:
+    """Eq (3): dq/dt = 1/2 q (x) [0, omega]."""
+    d = multiply(q, (0.0, omega_body[0], omega_body[1], omega_body[2]))
+    return (0.5 * d[0], 0.5 * d[1], 0.5 * d[2], 0.5 * d[3])
+
+
+def from_euler_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quat:
+    """Aerospace ZYX (yaw, then pitch, then roll) Euler angles to a quaternion."""
+    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def to_euler_zyx(q: Quat) -> Vec3:
+    """(roll, pitch, yaw) in radians, for reporting only: singular at pitch = +/-90 deg."""
+    q0, q1, q2, q3 = normalize(q)
+    roll = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
+    s = max(-1.0, min(1.0, 2.0 * (q0 * q2 - q3 * q1)))
+    pitch = math.asin(s)
+    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    return (roll, pitch, yaw)
+
+
+def tilt_rad(q: Quat) -> float:
+    """Angle between body b3 (down) and inertial i3 (down): 0 when level."""
+    b3 = rotate(q, (0.0, 0.0, 1.0))
+    return math.acos(max(-1.0, min(1.0, b3[2])))
+
+
+def angle_between(q: Quat, p: Quat) -> float:
+    """Rotation angle of q* (x) p in [0, pi], independent of either sign."""
+    d = abs(dot((q[1], q[2], q[3]), (p[1], p[2], p[3])) + q[0] * p[0])
+    return 2.0 * math.acos(min(1.0, d / (qnorm(q) * qnorm(p))))

@@ -1,0 +1,104 @@
+"""Value types crossing the control core's boundary: what it measures, what it is asked
+to track, and what it commands. Units and frames are in the field names (DESIGN.md §1).
+
+Vectors are accepted as any length-3/4 sequence of floats and stored as float tuples.
+Construction never raises on non-finite values: the controllers flag them instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from ude_offboard.control.quaternion import IDENTITY, Quat, quat
+from ude_offboard.control.vec import ZERO3, Vec3, is_finite, vec3
+
+# Per-axis use of the outer loop (toss recovery enables the axes stage by stage):
+#   "pos": position and velocity feedback;  "vel": velocity feedback only (position error
+#   ignored);  "off": no feedback on that axis (its commanded acceleration is the reference
+#   feed-forward only, so level flight horizontally and F = m g vertically).
+AXIS_MODES = ("pos", "vel", "off")
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    pos_ned_m: Vec3 = ZERO3
+    vel_ned_m_s: Vec3 = ZERO3
+    q_wxyz: Quat = IDENTITY
+    omega_frd_rad_s: Vec3 = ZERO3
+    accel_frd_m_s2: Vec3 = (0.0, 0.0, -9.81)  # specific force, as an IMU reads it
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pos_ned_m", vec3(self.pos_ned_m))
+        object.__setattr__(self, "vel_ned_m_s", vec3(self.vel_ned_m_s))
+        object.__setattr__(self, "q_wxyz", quat(self.q_wxyz))
+        object.__setattr__(self, "omega_frd_rad_s", vec3(self.omega_frd_rad_s))
+        object.__setattr__(self, "accel_frd_m_s2", vec3(self.accel_frd_m_s2))
+
+    def is_finite(self) -> bool:
+        return (
+            is_finite(self.pos_ned_m)
+            and is_finite(self.vel_ned_m_s)
+            and is_finite(self.q_wxyz)
+            and is_finite(self.omega_frd_rad_s)
+            and is_finite(self.accel_frd_m_s2)
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Reference:
+    """What to track. With `attitude_wxyz` set the position loop and thrust vectoring are
+    bypassed (attitude-only mode) and `thrust_n` is the collective thrust."""
+
+    pos_ned_m: Vec3 = ZERO3
+    vel_ned_m_s: Vec3 = ZERO3
+    acc_ned_m_s2: Vec3 = ZERO3
+    yaw_rad: float = 0.0
+    axis_modes: tuple[str, str, str] = ("pos", "pos", "pos")
+    attitude_wxyz: Quat | None = None
+    thrust_n: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pos_ned_m", vec3(self.pos_ned_m))
+        object.__setattr__(self, "vel_ned_m_s", vec3(self.vel_ned_m_s))
+        object.__setattr__(self, "acc_ned_m_s2", vec3(self.acc_ned_m_s2))
+        object.__setattr__(self, "yaw_rad", float(self.yaw_rad))
+        modes = tuple(self.axis_modes)
+        if len(modes) != 3 or any(m not in AXIS_MODES for m in modes):
+            raise ValueError(f"axis_modes: expected 3 of {AXIS_MODES}, found {modes!r}")
+        object.__setattr__(self, "axis_modes", modes)
+        if self.attitude_wxyz is not None:
+            object.__setattr__(self, "attitude_wxyz", quat(self.attitude_wxyz))
+        if self.thrust_n is not None:
+            object.__setattr__(self, "thrust_n", float(self.thrust_n))
+
+    def is_finite(self) -> bool:
+        ok = (
+            is_finite(self.pos_ned_m)
+            and is_finite(self.vel_ned_m_s)
+            and is_finite(self.acc_ned_m_s2)
+            and is_finite((self.yaw_rad,))
+        )
+        if self.attitude_wxyz is not None:
+            ok = ok and is_finite(self.attitude_wxyz)
+        if self.thrust_n is not None:
+            ok = ok and is_finite((self.thrust_n,))
+        return ok
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """One control step's output.
+
+    q_ref_wxyz / omega_ref_frd_rad_s are the reference model's q_m / omega_m: what an
+    attitude loop should track (the `attitude` output path sends them). torque_frd_nm is the
+    attitude law's torque (the `actuator` path sends it). `valid` is False when an input
+    was non-finite or the step was rejected; the runner then owns the failsafe.
+    """
+
+    thrust_n: float = 0.0
+    torque_frd_nm: Vec3 = ZERO3
+    q_ref_wxyz: Quat = IDENTITY
+    omega_ref_frd_rad_s: Vec3 = ZERO3
+    valid: bool = False
+    saturated: tuple[str, ...] = field(default=())  # names of limits active this step

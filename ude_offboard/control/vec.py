@@ -1,0 +1,58 @@
+"""3-vector arithmetic on plain float tuples.
+
+The control core runs at 200 Hz on small companion computers; numpy costs about ten
+times more than plain floats on 3-vectors, so the core works on tuples throughout.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+Vec3 = tuple[float, float, float]
+
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+def vec3(v: Sequence[float]) -> Vec3:
+    """Coerce any length-3 sequence of numbers to a float tuple (ValueError otherwise)."""
+    if len(v) != 3:
+        raise ValueError(f"expected a 3-vector, found length {len(v)}")
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def add(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def sub(a: Vec3, b: Vec3) -> Vec3:
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def scale(k: float, a: Vec3) -> Vec3:
+    return (k * a[0], k * a[1], k * a[2])
+
+
+def mul(a: Vec3, b: Vec3) -> Vec3:
+    """Component-wise product (the paper's circled dot)."""
+    return (a[0] * b[0], a[1] * b[1], a[2] * b[2])
+
+
+def dot(a: Vec3, b: Vec3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def cross(a: Vec3, b: Vec3) -> Vec3:
+    return (
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    )
+
+
+def norm(a: Vec3) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def is_finite(values: Sequence[float]) -> bool:
+    return all(math.isfinite(x) for x in values)
