@@ -7,7 +7,6 @@ Construction never raises on non-finite values: the controllers flag them instea
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from ude_offboard.control.quaternion import IDENTITY, Quat, quat

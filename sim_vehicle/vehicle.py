@@ -1,0 +1,164 @@
+"""Rotors, mixer and motor lag of an X quadrotor: what turns (F, tau) of eqs (2) and (4) into
+four rotor thrusts and back.
+
+Rotor numbering and layout (PX4 quad X, FRD body frame, arm length L, a = L sin 45 deg):
+
+    rotor  position (x, y)   spin (seen from above)   yaw reaction on the body
+    1      (+a, +a)  front-right   CCW                +k T1  (nose right)
+    2      (-a, -a)  back-left     CCW                +k T2
+    3      (+a, -a)  front-left    CW                 -k T3
+    4      (-a, +a)  back-right    CW                 -k T4
+
+A rotor thrust T_i acts along -b3 at r_i, so its torque is r_i x (0, 0, -T_i) = (-y_i T_i,
+x_i T_i, 0); k = `rotor_torque_per_thrust_m` is the drag-torque / thrust ratio. Hence the
+allocation matrix B, [F, tau1, tau2, tau3] = B [T1, T2, T3, T4]:
+
+    F    =   T1 + T2 + T3 + T4
+    tau1 = a(-T1 + T2 + T3 - T4)
+    tau2 = a( T1 - T2 + T3 - T4)
+    tau3 = k( T1 + T2 - T3 - T4)
+
+whose rows are orthogonal, so B^-1 = B^T diag(1/4, 1/(4a^2), 1/(4a^2), 1/(4k^2)).
+
+Saturation priority (like PX4's mixer with airmode for roll and pitch): roll and pitch torque
+first, then collective thrust, then yaw.
+1. The roll/pitch part alone must fit in the rotor range: if it does not, it is scaled down
+   (direction kept) until it does -> `roll_pitch` saturated.
+2. The collective thrust is shifted (down or, as airmode does, up) just enough for every
+   rotor to fit -> `thrust` saturated.
+3. Yaw gets what headroom is left, clipped (sign kept) -> `yaw` saturated.
+Commands that fit are passed through unchanged, so `mix` and `unmix` round-trip exactly.
+
+Motors: a first-order lag per rotor, dT/dt = (T_cmd - T) / tau_m (tau_m =
+`motor_time_constant_s`), integrated exactly for a command held over a step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ude_offboard.control.params import VehicleParams
+from ude_offboard.control.vec import Vec3
+
+Rotors = tuple[float, float, float, float]
+
+# Rotor order 1..4 (PX4 quad X): (x sign, y sign, yaw sign).
+ROTOR_LAYOUT: tuple[tuple[int, int, int], ...] = ((1, 1, 1), (-1, -1, 1), (1, -1, -1),
+                                                  (-1, 1, -1))
+
+
+@dataclass(frozen=True, slots=True)
+class Saturation:
+    """Which limit a mix hit (all False: the command was realised exactly)."""
+
+    roll_pitch: bool = False
+    thrust: bool = False
+    yaw: bool = False
+    rotor: bool = False  # a directly commanded rotor thrust was clipped (step_rotors)
+
+    @property
+    def any(self) -> bool:
+        return self.roll_pitch or self.thrust or self.yaw or self.rotor
+
+    def as_dict(self) -> dict[str, bool]:
+        return {"roll_pitch": self.roll_pitch, "thrust": self.thrust, "yaw": self.yaw,
+                "rotor": self.rotor}
+
+
+NO_SATURATION = Saturation()
+
+
+class Mixer:
+    """(thrust, torque) <-> rotor thrusts for the X layout above, with the rotor limits."""
+
+    def __init__(self, vehicle: VehicleParams) -> None:
+        self.a = vehicle.arm_length_m * math.sqrt(0.5)
+        self.k = vehicle.rotor_torque_per_thrust_m
+        self.t_min = vehicle.rotor_thrust_min_n
+        self.t_max = vehicle.rotor_thrust_max_n
+
+    def unmix(self, rotors: Rotors) -> tuple[float, Vec3]:
+        """B [T1..T4] -> (thrust F, torque tau FRD)."""
+        t1, t2, t3, t4 = rotors
+        a, k = self.a, self.k
+        return (t1 + t2 + t3 + t4,
+                (a * (-t1 + t2 + t3 - t4), a * (t1 - t2 + t3 - t4), k * (t1 + t2 - t3 - t4)))
+
+    def mix_unlimited(self, thrust_n: float, torque_frd_nm: Vec3) -> Rotors:
+        """B^-1 [F, tau]: the exact rotor thrusts, ignoring limits."""
+        c = 0.25 * thrust_n
+        r = 0.25 * torque_frd_nm[0] / self.a
+        p = 0.25 * torque_frd_nm[1] / self.a
+        y = 0.25 * torque_frd_nm[2] / self.k
+        return (c - r + p + y, c + r - p + y, c + r + p - y, c - r - p - y)
+
+    def mix(self, thrust_n: float, torque_frd_nm: Vec3) -> tuple[Rotors, Saturation]:
+        """Rotor thrusts within [min, max] with the priority of the module docstring."""
+        lo, hi = self.t_min, self.t_max
+        span = hi - lo
+        r = 0.25 * torque_frd_nm[0] / self.a
+        p = 0.25 * torque_frd_nm[1] / self.a
+        y = 0.25 * torque_frd_nm[2] / self.k
+        c = 0.25 * thrust_n
+        if not (math.isfinite(c) and math.isfinite(r) and math.isfinite(p) and math.isfinite(y)):
+            return (lo, lo, lo, lo), Saturation(True, True, True)
+        # Roll/pitch parts per rotor: (-r + p, r - p, r + p, -r - p).
+        d1 = p - r
+        d2 = p + r
+        half = max(abs(d1), abs(d2))  # the roll/pitch spread is 2 * half
+        sat_rp = 2.0 * half > span
+        if sat_rp:
+            s = 0.5 * span / half
+            d1 *= s
+            d2 *= s
+            half = 0.5 * span
+        sat_t = False
+        c_lo, c_hi = lo + half, hi - half
+        if c < c_lo:
+            c, sat_t = c_lo, True
+        elif c > c_hi:
+            c, sat_t = c_hi, True
+        b1, b2, b3, b4 = c + d1, c - d1, c + d2, c - d2
+        # Yaw headroom: rotors 1, 2 take +y, rotors 3, 4 take -y.
+        y_hi = min(hi - b1, hi - b2, b3 - lo, b4 - lo)
+        y_lo = max(lo - b1, lo - b2, b3 - hi, b4 - hi)
+        sat_y = False
+        if y > y_hi:
+            y, sat_y = max(y_hi, 0.0), True
+        elif y < y_lo:
+            y, sat_y = min(y_lo, 0.0), True
+        out = (b1 + y, b2 + y, b3 - y, b4 - y)
+        out = tuple(hi if v > hi else lo if v < lo else v for v in out)  # rounding only
+        if sat_rp or sat_t or sat_y:
+            return out, Saturation(sat_rp, sat_t, sat_y)  # type: ignore[return-value]
+        return out, NO_SATURATION  # type: ignore[return-value]
+
+    def clip(self, rotors: Rotors) -> tuple[Rotors, Saturation]:
+        """Directly commanded rotor thrusts clipped to [min, max] (NaN -> min)."""
+        lo, hi = self.t_min, self.t_max
+        out = tuple(hi if v > hi else v if v >= lo else lo for v in rotors)
+        if out != tuple(rotors):
+            return out, Saturation(rotor=True)  # type: ignore[return-value]
+        return out, NO_SATURATION  # type: ignore[return-value]
+
+
+class Motors:
+    """Four first-order motor lags (exact discretization for a held command)."""
+
+    def __init__(self, vehicle: VehicleParams, initial: Rotors = (0.0, 0.0, 0.0, 0.0)) -> None:
+        self.tau_s = vehicle.motor_time_constant_s
+        self.thrusts_n: Rotors = tuple(float(v) for v in initial)  # type: ignore[assignment]
+        self._h = -1.0
+        self._alpha = 1.0
+
+    def update(self, h: float, cmd: Rotors) -> Rotors:
+        if h != self._h:
+            self._h = h
+            self._alpha = 1.0 if self.tau_s <= 0.0 else 1.0 - math.exp(-h / self.tau_s)
+        a = self._alpha
+        t1, t2, t3, t4 = self.thrusts_n
+        c1, c2, c3, c4 = cmd
+        self.thrusts_n = (t1 + a * (c1 - t1), t2 + a * (c2 - t2), t3 + a * (c3 - t3),
+                          t4 + a * (c4 - t4))
+        return self.thrusts_n

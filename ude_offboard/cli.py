@@ -1,0 +1,109 @@
+"""`ude-offboard` command line: demo, fly, replay, report, analyze.
+
+Exit codes (DESIGN.md §7): 0 ok, 1 flight or check failed, 2 usage or config error,
+3 link error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from ude_offboard import __version__
+from ude_offboard.errors import ConfigError, LinkError, LogError
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_LINK = 0, 1, 2, 3
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="ude-offboard",
+        description="UDE quaternion trajectory tracking from a MAVLink companion computer.",
+    )
+    p.add_argument("--version", action="version", version=f"ude-offboard {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def flight_args(sp: argparse.ArgumentParser, default_duration: float) -> None:
+        sp.add_argument("--config", default=None,
+                        help="vehicle + gains TOML (default: the bundled mambo.toml)")
+        sp.add_argument("--preset", default="default", help="gain preset in the config")
+        sp.add_argument("--controller", choices=("ude", "hybrid"), default=None)
+        sp.add_argument("--output", choices=("attitude", "actuator"), default="actuator",
+                        help="SET_ATTITUDE_TARGET (outer loop here) or SET_ACTUATOR_CONTROL_TARGET")
+        sp.add_argument("--mission", default="lissajous",
+                        help="hover | lissajous | toss | trajectory")
+        sp.add_argument("--trajectory", default=None, metavar="FILE.csv",
+                        help="CSV (t, x, y, z, yaw) for --mission trajectory")
+        sp.add_argument("--duration", type=float, default=default_duration,
+                        help="mission seconds (after take-off)")
+        sp.add_argument("--log", default=None, help="MCAP log path")
+
+    d = sub.add_parser("demo", help="fly the bundled simulated vehicle over loopback UDP")
+    flight_args(d, 60.0)
+    d.add_argument("--scenario", default=None, help="scenario TOML (default: case2_wind)")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--realtime", action="store_true", help="realtime clock instead of lockstep")
+
+    f = sub.add_parser("fly", help="fly a PX4/ArduPilot-like vehicle over MAVLink")
+    flight_args(f, 60.0)
+    f.add_argument("--connect", required=True, help="mavutil URL, e.g. udpin:0.0.0.0:14540")
+    f.add_argument("--profile", choices=("px4", "ardupilot"), default="px4")
+
+    r = sub.add_parser("replay", help="rerun the controller on a log, or resend it to a GCS")
+    r.add_argument("log")
+    g = r.add_mutually_exclusive_group(required=True)
+    g.add_argument("--rerun", action="store_true")
+    g.add_argument("--to", metavar="URL", help="udpout:HOST:PORT")
+    r.add_argument("--speed", type=float, default=1.0)
+
+    rp = sub.add_parser("report", help="Table II metrics of a flight log")
+    rp.add_argument("log")
+    rp.add_argument("--json", action="store_true")
+    rp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"))
+    rp.add_argument("--plots", metavar="DIR", default=None)
+
+    a = sub.add_parser("analyze", help="linearized closed-loop poles and phase margins")
+    a.add_argument("config", nargs="?", default=None)
+    a.add_argument("--preset", default="default")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "analyze":
+            from ude_offboard.config import load_params
+            from ude_offboard.control.analysis import analyze, format_analysis
+            from ude_offboard.paths import default_config_path
+
+            params = load_params(args.config or default_config_path(), preset=args.preset)
+            result = analyze(params)
+            print(format_analysis(result))
+            return EXIT_OK
+        if args.command == "report":
+            from ude_offboard.report_cli import report_main
+
+            return report_main(args)
+        if args.command == "replay":
+            from ude_offboard.replay import replay_main
+
+            return replay_main(args)
+        from ude_offboard.runner import demo_main, fly_main
+
+        return demo_main(args) if args.command == "demo" else fly_main(args)
+    except ConfigError as e:
+        print(f"ude-offboard: config error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except LinkError as e:
+        print(f"ude-offboard: link error: {e}", file=sys.stderr)
+        return EXIT_LINK
+    except LogError as e:
+        print(f"ude-offboard: log error: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        return EXIT_FAILED
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,88 @@
+"""UDE quaternion attitude law, paper eqs (15)-(31), with filters G_fq = 1/(T_q s + 1).
+
+    q_e   = q_m* (x) q                          (15)
+    z1    = q_ev,   alpha = 2 C1 q_e0 q_ev      (19), (20)
+    z2    = -omega_e + alpha = omega - omega_m + alpha,   omega_e = omega_m - omega   (16), (19)
+    w_q   = C2 z2 + q_e0 z1 / 2                 (the desired dynamics (27))
+With (I - G)^-1 = 1 + 1/(T s) and (I - G)^-1 G s = 1/T, eq (31) per body axis is
+    tau = omega x J omega + J d(omega_m) - J w_q - (J / T_q) integral(w_q) - (J / T_q) z2.
+Comparing with (28), the UDE's estimate (30) of the lumped term u_d = J^-1 d_q + d(alpha) is
+    u_d_hat = (integral(w_q) + z2) / T_q,
+reported as d_q_hat = J u_d_hat (N m): at rest (d(alpha) = 0) it is the estimate of d_q.
+
+q_e and -q_e give the same torque: z1 and q_e0 flip together, so alpha, z2 and w_q do not
+change (the virtual control (20) is what removes the unwinding).
+
+J is the nominal inertia (Assumption 1, diagonal as in the [vehicle] table). Torques are
+saturated per axis to vehicle.torque_max_nm; the integral of a saturated axis stops
+(conditional integration).
+"""
+
+from __future__ import annotations
+
+from ude_offboard.control import quaternion as qm
+from ude_offboard.control.params import AttitudeUdeParams, VehicleParams
+from ude_offboard.control.quaternion import Quat
+from ude_offboard.control.vec import ZERO3, Vec3
+
+
+class AttitudeUde:
+    def __init__(self, params: AttitudeUdeParams, vehicle: VehicleParams) -> None:
+        self.params = params
+        self.vehicle = vehicle
+        self._j = vehicle.inertia_kg_m2
+        self._inv_t = tuple(1.0 / t for t in params.t_q_s)
+        self._tau_max = vehicle.torque_max_nm
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral: list[float] = [0.0, 0.0, 0.0]  # integral(w_q), rad/s
+        self.q_e: Quat = qm.IDENTITY
+        self.d_q_hat: Vec3 = ZERO3
+        self.torque_raw: Vec3 = ZERO3
+        self.torque: Vec3 = ZERO3
+        self.saturated: tuple[bool, bool, bool] = (False, False, False)
+
+    def update(self, dt_s: float, q: Quat, omega: Vec3, q_m: Quat, omega_m: Vec3,
+               domega_m: Vec3) -> Vec3:
+        """Torque (N m, FRD) for attitude q, body rate omega and reference (q_m, omega_m,
+        d omega_m)."""
+        c1, c2 = self.params.c1, self.params.c2
+        j, inv_t, tau_max = self._j, self._inv_t, self._tau_max
+        q_e = qm.multiply(qm.conjugate(q_m), q)  # (15)
+        qe0 = q_e[0]
+        # omega x J omega (diagonal J)
+        jw = (j[0] * omega[0], j[1] * omega[1], j[2] * omega[2])
+        gyro = (omega[1] * jw[2] - omega[2] * jw[1],
+                omega[2] * jw[0] - omega[0] * jw[2],
+                omega[0] * jw[1] - omega[1] * jw[0])
+        integral = self.integral
+        tau_raw = [0.0, 0.0, 0.0]
+        tau = [0.0, 0.0, 0.0]
+        d_hat = [0.0, 0.0, 0.0]
+        sat = [False, False, False]
+        w_q = [0.0, 0.0, 0.0]
+        for i in range(3):
+            z1 = q_e[i + 1]
+            alpha = 2.0 * c1[i] * qe0 * z1  # (20)
+            z2 = omega[i] - omega_m[i] + alpha  # (19)
+            wq = c2[i] * z2 + 0.5 * qe0 * z1
+            s = inv_t[i] * (integral[i] + z2)
+            t = gyro[i] + j[i] * (domega_m[i] - wq - s)  # (31)
+            tau_raw[i] = t
+            if t > tau_max[i]:
+                t, sat[i] = tau_max[i], True
+            elif t < -tau_max[i]:
+                t, sat[i] = -tau_max[i], True
+            tau[i] = t
+            d_hat[i] = j[i] * s
+            w_q[i] = wq
+        for i in range(3):
+            if not sat[i]:
+                integral[i] += w_q[i] * dt_s
+        self.q_e = q_e
+        self.d_q_hat = (d_hat[0], d_hat[1], d_hat[2])
+        self.torque_raw = (tau_raw[0], tau_raw[1], tau_raw[2])
+        self.torque = (tau[0], tau[1], tau[2])
+        self.saturated = (sat[0], sat[1], sat[2])
+        return self.torque

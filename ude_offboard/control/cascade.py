@@ -1,0 +1,225 @@
+"""The cascade of the paper's Fig. 2: position law -> thrust vectoring (13) -> reference model
+(14) -> attitude law, with the position and attitude laws either the UDE ones (eqs (5)-(12),
+(15)-(31)) or the hybrid comparison controller of [1] (Section V.C.3), selected by
+`ControllerParams.controller`. Both use the same limits, thrust vectoring and reference model;
+the hybrid attitude law tracks (q_m, omega_m, d omega_m) like the UDE one.
+
+Attitude-only mode (Reference.attitude_wxyz set, for the recovery stages of Section V.C.1):
+the position law and (13) are bypassed; q_r is the given attitude and F the given thrust
+(m g when thrust_n is None), clamped to the thrust limits.
+
+Robustness of `update` (it never raises on data):
+- a non-finite measurement or reference, a zero quaternion, or dt_s <= 0 / non-finite gives
+  Command(valid=False) holding the last valid command's values; no internal state changes;
+- dt_s > MAX_DT_S (a telemetry gap) is clamped to MAX_DT_S for the integrators and the step
+  reports "dt_clamped" in Command.saturated.
+Torques are saturated per axis to vehicle.torque_max_nm ("torque_x|y|z" in Command.saturated),
+the force by the tilt and thrust limits ("tilt", "thrust").
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ude_offboard.control import quaternion as qm
+from ude_offboard.control.attitude_ude import AttitudeUde
+from ude_offboard.control.params import ControllerParams
+from ude_offboard.control.position_ude import PositionUde
+from ude_offboard.control.quaternion import IDENTITY, Quat
+from ude_offboard.control.reference_model import ReferenceModel
+from ude_offboard.control.thrust_vectoring import attitude_from_force, limit_force
+from ude_offboard.control.types import Command, Measurement, Reference
+from ude_offboard.control.vec import ZERO3, Vec3
+
+MAX_DT_S = 0.1  # longer steps are integrated as this long
+
+
+@dataclass(frozen=True, slots=True)
+class CascadeState:
+    """Snapshot of the controller internals after a step (for the log; no stage info)."""
+
+    controller: str = "ude"
+    mode: str = "none"  # "position" | "attitude" (attitude-only); "none" before the first step
+    valid: bool = False
+    reason: str = "not started"  # why the last step was invalid, "" when valid
+    axis_modes: tuple[str, str, str] = ("off", "off", "off")
+    pos_err_ned_m: Vec3 = ZERO3
+    vel_err_ned_m_s: Vec3 = ZERO3
+    d_xi_hat_ned_n: Vec3 = ZERO3  # UDE force-disturbance estimate (11), N
+    d_q_hat_frd_nm: Vec3 = ZERO3  # UDE torque-disturbance estimate (30) x J, N m
+    f_xi_ned_n: Vec3 = (0.0, 0.0, 0.0)  # F_xi after the limits
+    q_r_wxyz: Quat = IDENTITY
+    q_m_wxyz: Quat = IDENTITY
+    omega_m_frd_rad_s: Vec3 = ZERO3
+    domega_m_frd_rad_s2: Vec3 = ZERO3
+    q_e_wxyz: Quat = IDENTITY
+    thrust_n: float = 0.0
+    torque_frd_nm: Vec3 = ZERO3
+    tilt_limited: bool = False
+    thrust_limited: bool = False
+    torque_saturated: tuple[bool, bool, bool] = (False, False, False)
+    dt_clamped: bool = False
+    hybrid_h: float = 0.0  # hysteresis variable of [1] (0 with the UDE controller)
+
+    def as_dict(self) -> dict[str, object]:
+        out: dict[str, object] = {}
+        for name in self.__slots__:  # type: ignore[attr-defined]
+            v = getattr(self, name)
+            out[name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+class Cascade:
+    """`update(dt_s, meas, ref) -> Command` at the control rate; `state` after each step."""
+
+    def __init__(self, params: ControllerParams) -> None:
+        self.params = params
+        v = params.vehicle
+        self._hover = v.hover_thrust_n
+        self._tan_tilt = math.tan(math.radians(params.position.tilt_max_deg))
+        self.reference_model = ReferenceModel(params.reference_model)
+        self.position_ude = PositionUde(params.position, v)
+        self.attitude_ude = AttitudeUde(params.attitude, v)
+        self.hybrid_position = None
+        self.hybrid_attitude = None
+        if params.controller == "hybrid":
+            from ude_offboard.control.hybrid import HybridAttitude, HybridPosition
+
+            self.hybrid_position = HybridPosition(params.hybrid, v)
+            self.hybrid_attitude = HybridAttitude(params.hybrid, v)
+        self.reset()
+
+    def reset(self) -> None:
+        self.reference_model.reset()
+        self.position_ude.reset()
+        self.attitude_ude.reset()
+        for part in (self.hybrid_position, self.hybrid_attitude):
+            if part is not None:
+                part.reset()
+        self._last = Command()
+        self._mode = "none"  # "position" | "attitude" once stepped
+        self._reason = "not started"
+        self._valid = False
+        self._axis_modes: tuple[str, str, str] = ("off", "off", "off")
+        self._f_xi: Vec3 = (0.0, 0.0, self._hover)
+        self._q_r: Quat = IDENTITY
+        self._tilt_lim = self._thrust_lim = self._dt_clamped = False
+        self._torque_sat = (False, False, False)
+        self._torque: Vec3 = ZERO3
+        self._thrust = 0.0
+        self._q_e: Quat = IDENTITY
+
+    def _invalid(self, reason: str) -> Command:
+        self._valid = False
+        self._reason = reason
+        last = self._last
+        return Command(last.thrust_n, last.torque_frd_nm, last.q_ref_wxyz,
+                       last.omega_ref_frd_rad_s, False, ("invalid",))
+
+    def update(self, dt_s: float, meas: Measurement, ref: Reference) -> Command:
+        try:
+            dt = float(dt_s)
+        except (TypeError, ValueError):
+            return self._invalid("dt_s is not a number")
+        if not math.isfinite(dt) or dt <= 0.0:
+            return self._invalid(f"dt_s = {dt!r} (expected > 0)")
+        if not meas.is_finite():
+            return self._invalid("non-finite measurement")
+        if not ref.is_finite():
+            return self._invalid("non-finite reference")
+        dt_clamped = dt > MAX_DT_S
+        if dt_clamped:
+            dt = MAX_DT_S
+        qn = qm.qnorm(meas.q_wxyz)
+        if not qn > 1e-6:
+            return self._invalid("zero attitude quaternion")
+        q = qm.normalize(meas.q_wxyz)
+        omega = meas.omega_frd_rad_s
+        p = self.params
+        pos = p.position
+        tilt_lim = thrust_lim = False
+        if ref.attitude_wxyz is not None:
+            if qm.qnorm(ref.attitude_wxyz) < 1e-6:
+                return self._invalid("zero reference quaternion")
+            if self._mode != "attitude":
+                # Entering attitude-only flight (recovery stage 2): the reference model
+                # restarts at the measured attitude and rate, the attitude law afresh.
+                self.reference_model.reset()
+                self.attitude_ude.reset()
+                if self.hybrid_attitude is not None:
+                    self.hybrid_attitude.reset()
+                self._mode = "attitude"
+            q_r = qm.normalize(ref.attitude_wxyz)
+            thrust = self._hover if ref.thrust_n is None else ref.thrust_n
+            if thrust < pos.thrust_min_n:
+                thrust, thrust_lim = pos.thrust_min_n, True
+            elif thrust > pos.thrust_max_n:
+                thrust, thrust_lim = pos.thrust_max_n, True
+            f_xi = qm.rotate(q, (0.0, 0.0, thrust))  # what this thrust amounts to, as F_xi
+            self.position_ude.disable(f_xi)
+            self._axis_modes = ("off", "off", "off")
+        else:
+            self._mode = "position"
+            self._axis_modes = ref.axis_modes
+            if self.hybrid_position is not None:
+                f_raw = self.hybrid_position.update(dt, meas, ref)
+                f_xi, tilt_lim, thrust_lim = limit_force(
+                    f_raw, pos.thrust_min_n, pos.thrust_max_n, self._tan_tilt)
+            else:
+                f_xi = self.position_ude.update(dt, meas, ref)
+                tilt_lim = self.position_ude.tilt_limited
+                thrust_lim = self.position_ude.thrust_limited
+            thrust, q_r = attitude_from_force(f_xi, ref.yaw_rad)
+        q_m, omega_m, domega_m = self.reference_model.update(dt, q_r, q, omega)
+        if self.hybrid_attitude is not None:
+            tau_raw = self.hybrid_attitude.update(dt, q, omega, q_m, omega_m, domega_m)
+            tau_max = p.vehicle.torque_max_nm
+            tau = tuple(max(-tau_max[i], min(tau_max[i], tau_raw[i])) for i in range(3))
+            sat = tuple(tau[i] != tau_raw[i] for i in range(3))
+            self._q_e = qm.multiply(qm.conjugate(q_m), q)
+        else:
+            tau = self.attitude_ude.update(dt, q, omega, q_m, omega_m, domega_m)
+            sat = self.attitude_ude.saturated
+            self._q_e = self.attitude_ude.q_e
+        if not (math.isfinite(thrust) and math.isfinite(tau[0]) and math.isfinite(tau[1])
+                and math.isfinite(tau[2])):
+            return self._invalid("non-finite command")
+        flags: list[str] = []
+        if tilt_lim:
+            flags.append("tilt")
+        if thrust_lim:
+            flags.append("thrust")
+        for i, name in enumerate(("torque_x", "torque_y", "torque_z")):
+            if sat[i]:
+                flags.append(name)
+        if dt_clamped:
+            flags.append("dt_clamped")
+        cmd = Command(thrust, tau, q_m, omega_m, True, tuple(flags))  # type: ignore[arg-type]
+        self._last = cmd
+        self._valid, self._reason = True, ""
+        self._f_xi, self._q_r, self._thrust, self._torque = f_xi, q_r, thrust, tau
+        self._tilt_lim, self._thrust_lim, self._dt_clamped = tilt_lim, thrust_lim, dt_clamped
+        self._torque_sat = sat  # type: ignore[assignment]
+        return cmd
+
+    @property
+    def state(self) -> CascadeState:
+        pu, au, rm = self.position_ude, self.attitude_ude, self.reference_model
+        hp, ha = self.hybrid_position, self.hybrid_attitude
+        if hp is not None:
+            pos_err, vel_err = hp.xi_e, hp.v_e
+            d_xi, d_q = ZERO3, ZERO3
+            h = float(ha.h)
+        else:
+            pos_err, vel_err, d_xi, d_q, h = pu.pos_err, pu.vel_err, pu.d_xi_hat, au.d_q_hat, 0.0
+        return CascadeState(
+            controller=self.params.controller, mode=self._mode, valid=self._valid,
+            reason=self._reason, axis_modes=self._axis_modes,
+            pos_err_ned_m=pos_err, vel_err_ned_m_s=vel_err,
+            d_xi_hat_ned_n=d_xi, d_q_hat_frd_nm=d_q, f_xi_ned_n=self._f_xi,
+            q_r_wxyz=self._q_r, q_m_wxyz=rm.q_m, omega_m_frd_rad_s=rm.omega_m,
+            domega_m_frd_rad_s2=rm.domega_m, q_e_wxyz=self._q_e, thrust_n=self._thrust,
+            torque_frd_nm=self._torque, tilt_limited=self._tilt_lim,
+            thrust_limited=self._thrust_lim, torque_saturated=self._torque_sat,
+            dt_clamped=self._dt_clamped, hybrid_h=h)

@@ -1,0 +1,251 @@
+"""The comparison controller of the paper's Case III (Section V.C.3): the hybrid
+quaternion controller of its reference [1] (nested-saturation position law, hysteretic
+quaternion attitude law in the style of Mayhew, Sanfelice and Teel).
+
+As printed in the paper (component-wise products "." and divisions "/"; l1, l2 = lambda1,2):
+
+    F_xi = m g - m a_r + l2 . sigma(k2 / l2 . (v_e + l1 . sigma(k1 / l1 . xi_e)))
+    tau  = J dw_r - S(J w_r) w_r - h kp . q_ev - kp . kd . w~*,   w~* = w - R(q_e) w_r
+    h: flow  if h q_e0 >= -delta  or  q_ev' J^U q_ev + w~*' J^U w~* >= 2 kd delta
+       jump  if h q_e0 <= -delta  and q_ev' J^U q_ev + w~*' J^U w~* <= 2 kd delta,  h+ = sgn(q_e0)
+
+with k1 = [70 70 10], k2 = [0.01 0.01 0.3], lambda1 = lambda2 = [10 10 10], delta = 0.15,
+J^U = diag(0.01, 0.01, 0.02), kp = [0.03 0.03 0.01], kd = [0.06 0.06 0.02]. The printed form
+leaves signs, frames, the scalar threshold and sigma open. The choices made here:
+
+1. Position sign. With xi_e = xi_r - xi, v_e = v_r - v (eq 5) and the project's convention
+   dv/dt = -F_xi/m + g (eq 6; hover F_xi = (0, 0, +m g)), the printed "+" gives
+   d(v_e)/dt = +(k2/m)(v_e + k1 xi_e) near zero: positive feedback. [1] writes its errors
+   as actual - reference; in this file's error convention the feedback enters with "-":
+       F_xi = m (g - a_r) - l2 . sigma(k2 / l2 . (v_e + l1 . sigma(k1 / l1 . xi_e)))
+   so that, unsaturated, d(v_e)/dt = -(k2/m) v_e - (k2 k1/m) xi_e (a test checks the sign).
+2. sigma is the linear saturation of [1]: sigma(x) = clip(x, -1, 1) per component, so
+   lambda1 is the saturation level of the position term in m/s and lambda2 that of the
+   feedback force in N; unsaturated the law is PD with velocity gain k2 [N s/m] and position
+   gain k1 k2 [N/m].
+3. Axis modes (Reference.axis_modes) as for the UDE: "vel" drops the inner (position)
+   term, "off" drops the feedback (F_xi = m (g - a_r) on that axis).
+4. Attitude error and frames. q_e = q_d* (x) q (same order as eq 15), so R(q_e) = R_d' R maps
+   body FRD to the desired body frame. The desired rate w_r (= w_d, desired body frame)
+   expressed in the actual body frame is therefore R(q_e)' w_r = rotate_inverse(q_e, w_r);
+   the paper's "R(q_e) w_r" is the same thing when R(q) denotes the inertial-to-body matrix.
+   With this choice dq_e/dt = 1/2 q_e (x) [0, w~*] exactly (a test checks it).
+5. Feed-forward. The printed J dw_r - S(J w_r) w_r (S(a) b = a x b) is the torque that
+   produces w_r when the body already has the desired attitude. Away from q_e = +/-1 the
+   desired motion has to be expressed in the body frame; this file uses Mayhew et al.'s
+   exact form with w_bar = R(q_e)' w_r:
+       tau_ff = J (R(q_e)' dw_r - w~* x w_bar) + w_bar x J w_bar
+   which equals the printed term at q_e = +/-1, w~* = 0, and makes the closed loop
+   J dw~*/dt = -h kp . q_ev - kp . kd . w~* - w x J w + w_bar x J w_bar (the last two cancel
+   at w~* = 0).
+6. Jump set. The printed flow and jump sets are used as printed (they overlap only on
+   their boundaries and cover the whole state space). "2 kd delta" needs a scalar: the
+   threshold is 2 delta max(kd) (the printed roll/pitch value, 0.018). A jump needs a strict
+   h q_e0 < -delta (so h q_e0 = -delta flows) and energy <= threshold; then h = sgn(q_e0).
+   The energy gate delays a switch while the body turns fast (the current h then keeps
+   driving the error toward the equilibrium it is already headed to; both are the same
+   attitude); `energy_gate = false` gives Mayhew's plain hysteresis h q_e0 < -delta.
+   J^U is a weighting of the paper's values, not the vehicle's inertia (the Mambo's J is
+   about 100 times smaller): with it the gate closes above about 1 rad/s of rate error.
+   h starts (reset) undefined and is set to sgn(q_e0) (+1 at 0) at the first update, so a
+   start far from the reference never unwinds.
+7. Units for the Mambo (m = 0.063 kg, J = diag(5.8e-5, 7.2e-5, 1.0e-4) kg m^2, torque
+   limits 0.026/0.026/0.003 N m). Attitude: kp is in N m per unit q_ev and kp kd in N m s/rad;
+   the printed values give roll/pitch natural frequencies sqrt(kp/(2 J)) of 16/14.5 rad/s with
+   damping ratios 0.97/0.87, and yaw 7.1 rad/s with 0.14: sensible for this vehicle, kept in
+   every preset. Position: the printed k2 = 0.01 N s/m is a velocity gain of k2/m = 0.16 1/s
+   against k1 k2/m = 11 1/s^2 of stiffness: a horizontal damping ratio of 0.024 before the
+   attitude lag, i.e. no usable loop (and lambda2 = 10 N is 8x the Mambo's total thrust, so
+   the outer saturation never acts). The dataclass defaults stay the paper's values (the
+   `paper` preset); `TUNED_MAMBO` is a set that flies the Mambo (PD per unit mass of
+   4 1/s and 4 1/s^2 horizontally, zeta = 1, omega_n = 2 rad/s; 6 1/s and 9 1/s^2 vertically;
+   lambda1 = 1 m/s, lambda2 = 0.3/0.3/0.4 N (lambda2 > k2 lambda1 keeps velocity damping
+   available while the position term saturates). The law has no integral action, so it
+   leaves a steady error under a constant disturbance: that is the point of the comparison.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from ude_offboard.control import quaternion as qm
+from ude_offboard.control.params import VehicleParams, check_positive, check_vec3
+from ude_offboard.control.quaternion import Quat
+from ude_offboard.control.types import Measurement, Reference
+from ude_offboard.control.vec import ZERO3, Vec3, cross
+from ude_offboard.errors import ConfigError
+
+__all__ = ["TUNED_MAMBO", "HybridAttitude", "HybridParams", "HybridPosition", "saturate"]
+
+
+@dataclass(frozen=True)
+class HybridParams:
+    """The `[presets.<name>.hybrid]` table. Defaults: the paper's Case III values."""
+
+    k1: Vec3 = (70.0, 70.0, 10.0)  # 1/s: position error -> velocity demand
+    k2: Vec3 = (0.01, 0.01, 0.3)  # N s/m: velocity error -> force
+    lambda1: Vec3 = (10.0, 10.0, 10.0)  # m/s: saturation level of the position term
+    lambda2: Vec3 = (10.0, 10.0, 10.0)  # N: saturation level of the feedback force
+    delta: float = 0.15  # hysteresis half-width on h q_e0, in (0, 1)
+    j_u: Vec3 = (0.01, 0.01, 0.02)  # J^U weights of the jump-set energy
+    kp: Vec3 = (0.03, 0.03, 0.01)  # N m per unit q_ev
+    kd: Vec3 = (0.06, 0.06, 0.02)  # s: rate gain is kp kd, N m s/rad
+    energy_gate: bool = True  # use the printed energy condition in the jump set
+
+    def __post_init__(self) -> None:
+        p = "hybrid."
+        for key in ("k1", "k2", "lambda1", "lambda2", "j_u", "kp", "kd"):
+            object.__setattr__(self, key, check_vec3(p + key, getattr(self, key)))
+        d = check_positive(p + "delta", self.delta)
+        if not d < 1.0:
+            raise ConfigError(p + "delta", "a number in (0, 1)", self.delta)
+        object.__setattr__(self, "delta", d)
+        if not isinstance(self.energy_gate, bool):
+            raise ConfigError(p + "energy_gate", "true or false", self.energy_gate)
+
+    @property
+    def jump_energy_threshold(self) -> float:
+        """2 delta max(kd): the scalar reading of the printed "2 kd delta"."""
+        return 2.0 * self.delta * max(self.kd)
+
+    def as_dict(self) -> dict[str, object]:
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in fields(self)}
+
+
+# A gain set that flies the Mambo (module docstring, item 7); attitude gains as printed.
+TUNED_MAMBO: dict[str, object] = {
+    "k1": [1.0, 1.0, 1.5],
+    "k2": [0.252, 0.252, 0.378],
+    "lambda1": [1.0, 1.0, 1.0],
+    "lambda2": [0.3, 0.3, 0.4],
+    "delta": 0.15,
+    "j_u": [0.01, 0.01, 0.02],
+    "kp": [0.03, 0.03, 0.01],
+    "kd": [0.06, 0.06, 0.02],
+    "energy_gate": True,
+}
+
+
+def saturate(x: float) -> float:
+    """sigma: the linear saturation clip(x, -1, 1)."""
+    return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
+
+
+class HybridPosition:
+    """Nested-saturation position law; returns the paper's F_xi (NED, N; hover (0, 0, m g))."""
+
+    def __init__(self, params: HybridParams, vehicle: VehicleParams) -> None:
+        self.params = params
+        self.vehicle = vehicle
+        self.reset()
+
+    def reset(self) -> None:
+        self.xi_e: Vec3 = ZERO3
+        self.v_e: Vec3 = ZERO3
+        self.feedback_n: Vec3 = ZERO3
+        self.saturated: tuple[str, ...] = ()
+
+    def update(self, dt_s: float, meas: Measurement, ref: Reference) -> Vec3:
+        """F_xi for this step (dt_s is unused: the law is static)."""
+        p = self.params
+        m = self.vehicle.mass_kg
+        g = self.vehicle.gravity_m_s2
+        xi, v = meas.pos_ned_m, meas.vel_ned_m_s
+        out = [0.0, 0.0, 0.0]
+        xi_e = [0.0, 0.0, 0.0]
+        v_e = [0.0, 0.0, 0.0]
+        fb = [0.0, 0.0, 0.0]
+        sat: list[str] = []
+        for i in range(3):
+            mode = ref.axis_modes[i]
+            ff = m * ((g if i == 2 else 0.0) - ref.acc_ned_m_s2[i])
+            if mode == "off":
+                out[i] = ff
+                continue
+            v_e[i] = ref.vel_ned_m_s[i] - v[i]
+            inner = 0.0
+            if mode == "pos":
+                xi_e[i] = ref.pos_ned_m[i] - xi[i]
+                l1 = p.lambda1[i]
+                s1 = p.k1[i] / l1 * xi_e[i]
+                if abs(s1) > 1.0:
+                    sat.append(f"hybrid.inner[{i}]")
+                inner = l1 * saturate(s1)
+            l2 = p.lambda2[i]
+            s2 = p.k2[i] / l2 * (v_e[i] + inner)
+            if abs(s2) > 1.0:
+                sat.append(f"hybrid.outer[{i}]")
+            fb[i] = l2 * saturate(s2)
+            out[i] = ff - fb[i]
+        self.xi_e = (xi_e[0], xi_e[1], xi_e[2])
+        self.v_e = (v_e[0], v_e[1], v_e[2])
+        self.feedback_n = (fb[0], fb[1], fb[2])
+        self.saturated = tuple(sat)
+        return (out[0], out[1], out[2])
+
+
+class HybridAttitude:
+    """Hysteretic quaternion attitude law; `h` is the hysteresis variable (+/-1)."""
+
+    def __init__(self, params: HybridParams, vehicle: VehicleParams) -> None:
+        self.params = params
+        self.vehicle = vehicle
+        self._threshold = params.jump_energy_threshold
+        self._kpkd = (params.kp[0] * params.kd[0], params.kp[1] * params.kd[1],
+                      params.kp[2] * params.kd[2])
+        self.reset()
+
+    def reset(self) -> None:
+        self._h: int | None = None
+        self.jumps = 0
+        self.q_e: Quat = qm.IDENTITY
+        self.omega_tilde: Vec3 = ZERO3
+        self.energy = 0.0
+
+    @property
+    def h(self) -> int:
+        """The hysteresis variable; +1 before the first update."""
+        return 1 if self._h is None else self._h
+
+    def update(self, dt_s: float, q: Quat, omega: Vec3, q_d: Quat, omega_d: Vec3,
+               domega_d: Vec3) -> Vec3:
+        """Torque (FRD, N m) driving q to q_d; omega_d, domega_d in the desired body frame."""
+        p = self.params
+        jx, jy, jz = self.vehicle.inertia_kg_m2
+        q_e = qm.normalize(qm.multiply(qm.conjugate(q_d), q))
+        qe0, e1, e2, e3 = q_e
+        # w_bar = R(q_e)' w_r: the desired rate in the actual body frame (item 4).
+        wb = qm.rotate_inverse(q_e, omega_d)
+        dwb = qm.rotate_inverse(q_e, domega_d)
+        wt = (omega[0] - wb[0], omega[1] - wb[1], omega[2] - wb[2])
+        # Hysteresis (item 6).
+        ju = p.j_u
+        energy = (ju[0] * (e1 * e1 + wt[0] * wt[0]) + ju[1] * (e2 * e2 + wt[1] * wt[1])
+                  + ju[2] * (e3 * e3 + wt[2] * wt[2]))
+        if self._h is None:
+            self._h = 1 if qe0 >= 0.0 else -1
+        elif (self._h * qe0 < -p.delta
+              and (not p.energy_gate or energy <= self._threshold)):
+            self._h = 1 if qe0 > 0.0 else -1
+            self.jumps += 1
+        h = self._h
+        # Feed-forward (item 5): J (R' dw_r - w~ x w_bar) + w_bar x J w_bar.
+        c = cross(wt, wb)
+        jwb = (jx * wb[0], jy * wb[1], jz * wb[2])
+        gyro = cross(wb, jwb)
+        kp, kpkd = p.kp, self._kpkd
+        tau = (
+            jx * (dwb[0] - c[0]) + gyro[0] - h * kp[0] * e1 - kpkd[0] * wt[0],
+            jy * (dwb[1] - c[1]) + gyro[1] - h * kp[1] * e2 - kpkd[1] * wt[1],
+            jz * (dwb[2] - c[2]) + gyro[2] - h * kp[2] * e3 - kpkd[2] * wt[2],
+        )
+        self.q_e = q_e
+        self.omega_tilde = wt
+        self.energy = energy
+        return tau
+
+    def snapshot(self) -> dict[str, object]:
+        """JSON-able internals for logging."""
+        return {"h": self.h, "jumps": self.jumps, "q_e": list(self.q_e),
+                "omega_tilde": list(self.omega_tilde), "energy": self.energy}

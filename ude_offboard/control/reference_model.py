@@ -1,0 +1,65 @@
+"""Nonlinear quaternion reference model, paper eq (14), integrated on S^3.
+
+    q~         = q_r* (x) q_m
+    d(omega_m) = -A_m1 2 q~0 q~v - A_m2 omega_m
+    d(q_m)     = 1/2 q_m (x) [0, omega_m]
+
+2 q~0 q~v = sin(angle) axis is the same for q~ and -q~ (no unwinding), and linearizes to the
+small-angle error theta_m - theta_r, so each axis behaves as theta_m'' + a_m2 theta_m' +
+a_m1 (theta_m - theta_r) = 0: a second-order filter a_m1 / (s^2 + a_m2 s + a_m1) of q_r.
+
+Integration (semi-implicit Euler on S^3): omega_m += dt * d(omega_m), then
+q_m <- q_m (x) exp_map(omega_m, dt) (renormalized), so q_m stays a unit quaternion. The
+reported d(omega_m) is (14) evaluated at the new state, the feed-forward the attitude law of
+(31) needs. The state starts at the measured attitude and rate (Section V.C.1).
+"""
+
+from __future__ import annotations
+
+from ude_offboard.control import quaternion as qm
+from ude_offboard.control.params import ReferenceModelParams
+from ude_offboard.control.quaternion import IDENTITY, Quat
+from ude_offboard.control.vec import ZERO3, Vec3
+
+
+class ReferenceModel:
+    def __init__(self, params: ReferenceModelParams) -> None:
+        self.params = params
+        self.reset()
+
+    def reset(self) -> None:
+        self.initialized = False
+        self.q_m: Quat = IDENTITY
+        self.omega_m: Vec3 = ZERO3
+        self.domega_m: Vec3 = ZERO3
+
+    def initialize(self, q: Quat, omega: Vec3) -> None:
+        self.q_m = qm.normalize(q)
+        self.omega_m = omega
+        self.initialized = True
+
+    def _domega(self, q_r: Quat, q_m: Quat, w: Vec3) -> Vec3:
+        a1, a2 = self.params.a_m1, self.params.a_m2
+        t0, t1, t2, t3 = qm.multiply(qm.conjugate(q_r), q_m)
+        k = 2.0 * t0
+        return (-a1[0] * k * t1 - a2[0] * w[0],
+                -a1[1] * k * t2 - a2[1] * w[1],
+                -a1[2] * k * t3 - a2[2] * w[2])
+
+    def update(self, dt_s: float, q_r: Quat, q_meas: Quat | None = None,
+               omega_meas: Vec3 | None = None) -> tuple[Quat, Vec3, Vec3]:
+        """Advance by dt toward q_r; returns (q_m, omega_m, d omega_m / dt).
+
+        On the first call after reset (or `initialize`) the state is the measured attitude and
+        rate (if given, else identity and zero) and is not advanced."""
+        if not self.initialized:
+            self.initialize(q_meas if q_meas is not None else IDENTITY,
+                            omega_meas if omega_meas is not None else ZERO3)
+        else:
+            dw = self._domega(q_r, self.q_m, self.omega_m)
+            w = self.omega_m
+            w = (w[0] + dt_s * dw[0], w[1] + dt_s * dw[1], w[2] + dt_s * dw[2])
+            self.omega_m = w
+            self.q_m = qm.integrate(self.q_m, w, dt_s)
+        self.domega_m = self._domega(q_r, self.q_m, self.omega_m)
+        return self.q_m, self.omega_m, self.domega_m

@@ -1,0 +1,271 @@
+"""MAVLink connections: mavutil connection strings, validated, and a thin Link around
+`pymavlink.mavutil.mavlink_connection` that forces MAVLink 2, drains frames without blocking
+and shows every frame, both ways, to one hook (the flight log's raw topics, DESIGN.md §6).
+
+Connection strings (the mavutil forms):
+
+| string | meaning |
+|---|---|
+| `udpin:HOST:PORT` | listen on HOST:PORT; replies go to whoever sent last (PX4 SITL sends to 14540) |
+| `udpout:HOST:PORT` | send to HOST:PORT from an ephemeral port; replies come back to it |
+| `udp:HOST:PORT` | mavutil's legacy form, the same as `udpin:` |
+| `tcp:HOST:PORT` / `tcpin:HOST:PORT` | TCP client / TCP server |
+| `/dev/ttyACM0`, `/dev/ttyACM0,57600`, `serial:/dev/ttyACM0:57600`, `COM3` | serial (needs pyserial) |
+
+Identity: the companion uses the vehicle's system id (1 by default, as MAVSDK's companion
+does; MAVLink groups the components of one vehicle under one system id) and component id 191,
+MAV_COMP_ID_ONBOARD_COMPUTER. PX4 and ArduPilot accept commands and setpoints from any sender.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+# mavutil picks the wire protocol from this variable each time a dialect is set, so it has to
+# be present before any connection is made.
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from ude_offboard.errors import LinkError  # noqa: E402
+
+DIALECT = "ardupilotmega"
+DEFAULT_SOURCE_SYSTEM = 1
+COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
+DEFAULT_BAUD = 57600
+
+FrameHook = Callable[[str, int, bytes, Any], None]
+"""hook(direction "rx"|"tx", log_time_ns (UNIX ns), exact frame bytes, pymavlink message)."""
+
+_HOST_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+_EXAMPLES = "udpin:HOST:PORT, udpout:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT, " \
+            "/dev/ttyXXX[,BAUD] or serial:DEVICE[:BAUD]"
+
+
+@dataclass(frozen=True, slots=True)
+class ConnectionSpec:
+    """A validated connection string. `device` is what mavutil is given."""
+
+    kind: str  # "udpin" | "udpout" | "tcp" | "tcpin" | "serial"
+    device: str
+    host: str = ""
+    port: int = 0
+    baud: int = DEFAULT_BAUD
+
+    @property
+    def is_server(self) -> bool:
+        return self.kind in ("udpin", "tcpin")
+
+
+def _bad(url: str, why: str) -> LinkError:
+    return LinkError(f"connection string: expected {_EXAMPLES}; found {url!r} ({why})")
+
+
+def _parse_baud(url: str, text: str) -> int:
+    if not text.isdigit() or int(text) <= 0:
+        raise _bad(url, f"baud rate {text!r} is not a positive integer")
+    return int(text)
+
+
+def parse_connection(url: str) -> ConnectionSpec:
+    """Validate a mavutil connection string; LinkError says what was expected and found."""
+    if not isinstance(url, str) or not url.strip():
+        raise _bad(str(url), "empty")
+    url = url.strip()
+    if "://" in url:
+        scheme, _, rest = url.partition("://")
+        host, _, port = rest.rpartition(":")
+        hint = f"udpin:{host or '0.0.0.0'}:{port}" if scheme in ("udp", "udpin") else \
+            f"{scheme}:{host}:{port}"
+        raise _bad(url, f"a MAVSDK-style URL; the mavutil form is e.g. {hint}")
+
+    serial_dev = None
+    if url.startswith("serial:"):
+        dev, _, baud = url[len("serial:"):].partition(":")
+        serial_dev, baud_s = dev, baud
+        if serial_dev.startswith("/") and ":" in baud_s:
+            raise _bad(url, "too many ':' fields")
+    elif url.startswith("/") or re.match(r"^COM\d+", url, re.IGNORECASE):
+        serial_dev, _, baud_s = url.replace(",", ":", 1).partition(":")
+    if serial_dev is not None:
+        if not serial_dev or ":" in serial_dev or "," in serial_dev:
+            raise _bad(url, f"serial device {serial_dev!r} is not a device path")
+        baud = _parse_baud(url, baud_s) if baud_s else DEFAULT_BAUD
+        return ConnectionSpec("serial", serial_dev, baud=baud)
+
+    kind, sep, rest = url.partition(":")
+    if not sep or kind not in ("udpin", "udpout", "udp", "tcp", "tcpin"):
+        raise _bad(url, f"unknown connection type {kind!r}" if sep else "no type prefix")
+    host, sep, port_s = rest.rpartition(":")
+    if not sep:
+        raise _bad(url, "missing ':PORT'")
+    if not host or not _HOST_RE.match(host):
+        raise _bad(url, f"host {host!r} is not a hostname or IPv4 address")
+    if not port_s.isdigit() or int(port_s) > 65535:
+        raise _bad(url, f"port {port_s!r} is not an integer 0..65535")
+    port = int(port_s)
+    if kind == "udp":
+        kind = "udpin"  # what mavutil does with the legacy form
+    if port == 0 and kind not in ("udpin", "tcpin"):
+        raise _bad(url, "port 0 only makes sense for a listening connection")
+    return ConnectionSpec(kind, f"{kind}:{host}:{port}", host=host, port=port)
+
+
+@dataclass(frozen=True, slots=True)
+class LinkCounters:
+    rx_frames: int = 0   # frames that parsed (handed to the hook and returned)
+    rx_bad: int = 0      # BAD_DATA from the parser (CRC errors, garbage); never returned
+    tx_frames: int = 0   # frames written
+    tx_dropped: int = 0  # sends refused because a listening link has no peer yet
+
+
+class Link:
+    """One MAVLink 2 connection. Not thread-safe: one loop owns it.
+
+    `recv(timeout_s)` waits at most `timeout_s` for the first frame, then returns everything
+    already received (never blocks on later frames). `send(msg)` packs with this link's
+    system/component id and sequence. The hook sees each parsed rx frame as received
+    (`msg.get_msgbuf()`) and each tx frame as written; BAD_DATA is counted, not shown.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        source_system: int = DEFAULT_SOURCE_SYSTEM,
+        source_component: int = COMPANION_COMPONENT_ID,
+        hook: FrameHook | None = None,
+        clock_ns: Callable[[], int] = time.time_ns,
+        max_drain: int = 2000,
+    ) -> None:
+        for name, value in (("source_system", source_system),
+                            ("source_component", source_component)):
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 255:
+                raise LinkError(f"{name}: expected an integer 1..255, found {value!r}")
+        self.spec = parse_connection(url)
+        self.url = url
+        self.hook = hook
+        self._clock_ns = clock_ns
+        self._max_drain = max_drain
+        self._rx = self._bad = self._tx = self._dropped = 0
+        if self.spec.kind == "serial":
+            try:
+                import serial  # noqa: F401
+            except ImportError as exc:
+                raise LinkError(f"{url}: serial links need pyserial (pip install pyserial)") \
+                    from exc
+        try:
+            self._conn = mavutil.mavlink_connection(
+                self.spec.device, baud=self.spec.baud, source_system=source_system,
+                source_component=source_component, dialect=DIALECT, autoreconnect=False)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"could not open {url!r}: {exc}") from exc
+        if self._conn.WIRE_PROTOCOL_VERSION != "2.0":
+            self._conn.close()
+            raise LinkError(f"{url}: expected MAVLink 2.0, found "
+                            f"{self._conn.WIRE_PROTOCOL_VERSION}")
+        self._closed = False
+
+    @property
+    def mav(self) -> Any:
+        """The pymavlink MAVLink object (packing state, signing)."""
+        return self._conn.mav
+
+    @property
+    def source_system(self) -> int:
+        return int(self._conn.mav.srcSystem)
+
+    @property
+    def source_component(self) -> int:
+        return int(self._conn.mav.srcComponent)
+
+    @property
+    def counters(self) -> LinkCounters:
+        return LinkCounters(self._rx, self._bad, self._tx, self._dropped)
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """The bound (host, port) of a socket link (useful after binding port 0)."""
+        sock = getattr(self._conn, "port", None)
+        if sock is None or not hasattr(sock, "getsockname"):
+            return None
+        host, port = sock.getsockname()[:2]
+        return str(host), int(port)
+
+    def setup_signing(self, secret_key: bytes, *, link_id: int = 0,
+                      allow_unsigned: bool = False) -> None:
+        """MAVLink 2 signing: sign what we send and drop unsigned frames (unless allowed)."""
+        if not isinstance(secret_key, bytes) or len(secret_key) != 32:
+            raise LinkError("signing key: expected 32 bytes, found "
+                            f"{type(secret_key).__name__} of length {len(secret_key)}")
+        self._conn.setup_signing(secret_key, sign_outgoing=True, link_id=link_id,
+                                 allow_unsigned_callback=(lambda _mav, _msgid: True)
+                                 if allow_unsigned else None)
+
+    def _drain(self, out: list[Any]) -> None:
+        conn = self._conn
+        hook = self.hook
+        for _ in range(self._max_drain):
+            msg = conn.recv_msg()
+            if msg is None:
+                return
+            if msg.get_type() == "BAD_DATA":
+                self._bad += 1
+                continue
+            self._rx += 1
+            if hook is not None:
+                hook("rx", self._clock_ns(), bytes(msg.get_msgbuf()), msg)
+            out.append(msg)
+
+    def recv(self, timeout_s: float = 0.0) -> list[Any]:
+        """Frames received so far, waiting up to `timeout_s` for the first one."""
+        self._check_open()
+        out: list[Any] = []
+        self._drain(out)
+        if out or timeout_s <= 0.0:
+            return out
+        deadline = time.monotonic() + timeout_s
+        while not out:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                break
+            self._conn.select(remaining)
+            self._drain(out)
+        return out
+
+    def send(self, msg: Any) -> bool:
+        """Pack and write one message; False (and counted) if a listener has no peer yet."""
+        self._check_open()
+        conn = self._conn
+        if self.spec.kind == "udpin" and not conn.clients:
+            self._dropped += 1
+            return False
+        try:
+            conn.mav.send(msg)
+        except OSError as exc:
+            raise LinkError(f"{self.url}: send failed: {exc}") from exc
+        self._tx += 1
+        if self.hook is not None:
+            self.hook("tx", self._clock_ns(), bytes(msg.get_msgbuf()), msg)
+        return True
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise LinkError(f"{self.url}: link is closed")
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._conn.close()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,158 @@
+"""Vehicle profiles: what differs between flight stacks for an offboard companion.
+
+| | `px4` | `ardupilot` (Copter) |
+|---|---|---|
+| autopilot in HEARTBEAT | MAV_AUTOPILOT_PX4 (12) | MAV_AUTOPILOT_ARDUPILOTMEGA (3) |
+| custom_mode | main << 16 \\| sub << 24 | the mode number |
+| offboard mode | OFFBOARD, main 6 | GUIDED_NOGPS, 20 |
+| mode request | DO_SET_MODE(1, 6, 0) | DO_SET_MODE(1, 20) |
+| default arming order | mode, then arm (PX4 arms in OFFBOARD once setpoints stream) | mode, then arm |
+| SET_ATTITUDE_TARGET thrust | normalized 0..1 collective thrust | thrust 0..1 only with GUID_OPTIONS bit 3 (value 8) set, else it is read as a climb rate |
+| SET_ACTUATOR_CONTROL_TARGET | PX4 <= 1.13 and sim_vehicle (PX4 >= 1.14 ignores it) | not supported |
+| setpoint loss | leaves OFFBOARD after COM_OF_LOSS_T (1 s) into the failsafe | after GUID_TIMEOUT (3 s): levels, holds climb rate 0 |
+| clean stop | MAV_CMD_NAV_LAND -> AUTO.LAND | MAV_CMD_NAV_LAND -> LAND (9) |
+
+Wire normalization (codec.py applies it): thrust_wire = thrust_n / vehicle.thrust_max_n in 0..1,
+torque_wire = torque / vehicle.torque_max_nm per axis in -1..1 (DESIGN.md §1).
+
+ArduPilot needs two parameters on the vehicle that the companion does not set: GUID_OPTIONS
+with bit 3 ("SetAttitudeTarget_ThrustAsThrust", add 8) so that `thrust` is thrust, and
+ATC_ANGLE_BOOST = 0, because in thrust mode Copter otherwise divides the throttle by the cosine
+of the tilt while the paper's F (eq. 13) already is the collective thrust along -b3. Its
+throttle 0..1 spans MOT_SPIN_MIN..MOT_SPIN_MAX through the MOT_THST_EXPO linearization, so
+`thrust_max_n` must be the thrust at MOT_SPIN_MAX. Copter reads the quaternion like PX4 (w, x,
+y, z; body FRD -> NED) and uses the body rates as feed-forward to its attitude controller.
+Copter only leaves "landed" once the thrust is positive, so a zero-thrust idle setpoint keeps
+it on the ground after arming.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ude_offboard.errors import ConfigError
+from ude_offboard.link.connection import mavlink
+
+ARM_ORDERS = ("mode_then_arm", "arm_then_mode")
+
+PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
+                  7: "STABILIZED", 8: "RATTITUDE"}
+PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND",
+                      8: "FOLLOW_TARGET", 9: "PRECLAND"}
+ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED",
+                    5: "LOITER", 6: "RTL", 7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT",
+                    14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE", 18: "THROW",
+                    19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD",
+                    23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE",
+                    27: "AUTO_RTL", 28: "TURTLE"}
+
+NAN = math.nan
+
+
+@dataclass(frozen=True, slots=True)
+class CommandSpec:
+    """A COMMAND_LONG to send: the command id and its 7 parameters."""
+
+    name: str
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+
+
+def _cmd(name: str, command: int, *params: float) -> CommandSpec:
+    p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+    return CommandSpec(name, command, p)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleProfile:
+    """Per-flight-stack constants and the mode/arming commands (table in the module doc)."""
+
+    name: str
+    autopilot: int                     # MAV_AUTOPILOT_* its HEARTBEAT carries
+    offboard_custom_mode: int          # HEARTBEAT.custom_mode while in our mode
+    offboard_mode_name: str
+    default_arm_order: str
+    supports_actuator_output: bool
+    telemetry: tuple[str, ...] = ("HIGHRES_IMU", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION")
+    vehicle_component: int = mavlink.MAV_COMP_ID_AUTOPILOT1
+    # SET_ATTITUDE_TARGET.type_mask: 0 = use attitude, all three body rates and the thrust.
+    attitude_type_mask: int = 0
+    thrust_range: tuple[float, float] = (0.0, 1.0)
+
+    def mode_name(self, custom_mode: int) -> str:
+        if self.name == "px4":
+            main = (custom_mode >> 16) & 0xFF
+            sub = (custom_mode >> 24) & 0xFF
+            name = PX4_MAIN_MODES.get(main, f"MAIN{main}")
+            if main == 4:
+                name += "." + PX4_AUTO_SUB_MODES.get(sub, f"SUB{sub}")
+            return name
+        return ARDUCOPTER_MODES.get(custom_mode, f"MODE{custom_mode}")
+
+    def in_offboard(self, custom_mode: int, base_mode: int) -> bool:
+        """Whether a vehicle HEARTBEAT shows our offboard mode."""
+        if not base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return False
+        if self.name == "px4":  # PX4 leaves the sub mode 0 outside AUTO
+            return (custom_mode >> 16) & 0xFF == self.offboard_custom_mode >> 16
+        return custom_mode == self.offboard_custom_mode
+
+    @staticmethod
+    def armed(base_mode: int) -> bool:
+        return bool(base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def set_offboard_command(self) -> CommandSpec:
+        flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.name == "px4":
+            main = self.offboard_custom_mode >> 16 & 0xFF
+            sub = self.offboard_custom_mode >> 24 & 0xFF
+            return _cmd("set_mode " + self.offboard_mode_name, mavlink.MAV_CMD_DO_SET_MODE,
+                        flag, main, sub)
+        return _cmd("set_mode " + self.offboard_mode_name, mavlink.MAV_CMD_DO_SET_MODE,
+                    flag, self.offboard_custom_mode)
+
+    @staticmethod
+    def arm_command(arm: bool = True) -> CommandSpec:
+        return _cmd("arm" if arm else "disarm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                    1.0 if arm else 0.0)
+
+    @staticmethod
+    def land_command() -> CommandSpec:
+        # NaN yaw/lat/lon/alt: land here, keep the heading.
+        return _cmd("land", mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, NAN, NAN, NAN, NAN)
+
+    @staticmethod
+    def message_interval_command(message: str, rate_hz: float) -> CommandSpec:
+        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{message}")
+        return _cmd(f"interval {message}", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                    msg_id, round(1e6 / rate_hz))
+
+
+PX4 = VehicleProfile(
+    name="px4",
+    autopilot=mavlink.MAV_AUTOPILOT_PX4,
+    offboard_custom_mode=6 << 16,
+    offboard_mode_name="OFFBOARD",
+    default_arm_order="mode_then_arm",
+    supports_actuator_output=True,
+)
+
+ARDUPILOT = VehicleProfile(
+    name="ardupilot",
+    autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    offboard_custom_mode=20,
+    offboard_mode_name="GUIDED_NOGPS",
+    default_arm_order="mode_then_arm",
+    supports_actuator_output=False,
+)
+
+PROFILES = {p.name: p for p in (PX4, ARDUPILOT)}
+
+
+def get_profile(name: str) -> VehicleProfile:
+    """The profile called `name` ("px4" or "ardupilot")."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise ConfigError("profile", f"one of {sorted(PROFILES)}", name) from None

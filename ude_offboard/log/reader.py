@@ -1,0 +1,320 @@
+"""read_log: the contents of a flight's MCAP log, also when the file is truncated.
+
+The file is read front to back with mcap's non-seeking StreamReader (the summary section is
+not needed), through a wrapper that turns a short read into the end of the stream, so a record
+cut anywhere (header, metadata, a chunk, the summary, the closing magic) is dropped whole and
+never decoded half. Every message of every complete chunk is recovered; the result says
+whether the file was complete, how many messages were recovered and where reading stopped.
+A file that does not start with the MCAP magic raises LogError.
+
+Decoded JSON values (``LogMessage.value``) are parsed on first access, with the non-finite
+floats of the log's JSON encoding restored (schemas.py). Raw MAVLink topics give the exact
+frame bytes (``LogMessage.data``); ``FlightLogContents.mavlink()`` decodes them with pymavlink,
+which is what a replay should feed to the link codec.
+"""
+
+from __future__ import annotations
+
+import heapq
+import importlib
+import json
+import os
+import struct
+import zlib
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.records import Channel, Footer, Header, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import CRCValidationError, StreamReader
+
+from ude_offboard.errors import LogError
+from ude_offboard.log.schemas import decode_json
+from ude_offboard.log.writer import (
+    EVENTS_TOPIC,
+    RAW_TOPIC,
+    STATE_TOPIC,
+    TOOL_METADATA,
+    Direction,
+)
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+class LogMessage:
+    """One logged message: times (int ns), per-channel sequence, payload, decoded value."""
+
+    __slots__ = ("_json", "_value", "data", "log_time_ns", "publish_time_ns", "sequence", "topic")
+
+    def __init__(
+        self,
+        topic: str,
+        log_time_ns: int,
+        publish_time_ns: int,
+        sequence: int,
+        data: bytes,
+        is_json: bool,
+    ) -> None:
+        self.topic = topic
+        self.log_time_ns = log_time_ns
+        self.publish_time_ns = publish_time_ns
+        self.sequence = sequence
+        self.data = data
+        self._json = is_json
+        self._value: Any = None
+
+    @property
+    def value(self) -> Any:
+        """The decoded JSON object (non-finite floats restored); None for raw topics."""
+        if self._json and self._value is None:
+            try:
+                self._value = decode_json(self.data)
+            except (ValueError, UnicodeDecodeError) as e:
+                raise LogError(
+                    f"{self.topic} at {self.log_time_ns} ns: expected JSON, found {e}"
+                ) from e
+        return self._value
+
+    def __repr__(self) -> str:
+        return (
+            f"LogMessage({self.topic!r}, log_time_ns={self.log_time_ns}, "
+            f"publish_time_ns={self.publish_time_ns}, {len(self.data)} bytes)"
+        )
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    """A channel of the log: topic, encodings, schema name and parsed JSON Schema."""
+
+    topic: str
+    message_encoding: str
+    schema_name: str
+    schema_encoding: str
+    schema: Any
+    metadata: dict[str, str]
+
+
+@dataclass
+class FlightLogContents:
+    """Everything read_log recovered from one file."""
+
+    path: str
+    profile: str = ""
+    library: str = ""
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    channels: dict[str, ChannelInfo] = field(default_factory=dict)
+    by_topic: dict[str, list[LogMessage]] = field(default_factory=dict)
+    truncated: bool = False  # True when the file did not end with a footer and the magic
+    recovered_messages: int = 0
+    expected_messages: int | None = None  # from the Statistics record, if it was reached
+    bytes_total: int = 0
+    bytes_recovered: int = 0  # offset just past the last complete record read
+    error: str | None = None  # why reading stopped early, if it did
+
+    @property
+    def topics(self) -> list[str]:
+        return sorted(self.by_topic)
+
+    @property
+    def summary(self) -> dict[str, int]:
+        """Message count per topic."""
+        return {topic: len(msgs) for topic, msgs in sorted(self.by_topic.items())}
+
+    def messages(self, topic: str) -> list[LogMessage]:
+        """The messages of one topic in file order (empty if the topic is absent)."""
+        return self.by_topic.get(topic, [])
+
+    def frames(self, direction: Direction) -> list[LogMessage]:
+        """Raw frames received ("rx") or sent ("tx"); ``.data`` is the exact wire bytes."""
+        return self.messages(RAW_TOPIC[direction])
+
+    def mavlink(
+        self, directions: Iterable[Direction] = ("rx", "tx"), dialect: str | None = None
+    ) -> Iterator[tuple[Direction, LogMessage, Any]]:
+        """(direction, raw LogMessage, pymavlink message) decoded from the raw frames, merged
+        in log-time order (rx first at equal times). Frames that do not decode are skipped."""
+        name = dialect or self.metadata.get(TOOL_METADATA, {}).get(
+            "mavlink_dialect", "ardupilotmega"
+        )
+        try:
+            module = importlib.import_module(f"pymavlink.dialects.v20.{name}")
+        except ImportError as e:
+            raise LogError(f"dialect: expected a pymavlink v2 dialect, found {name!r}") from e
+        mav = module.MAVLink(None)
+
+        def tagged(d: Direction) -> Iterator[tuple[int, Direction, LogMessage]]:
+            for m in self.frames(d):
+                yield m.log_time_ns, d, m
+
+        streams = [tagged(d) for d in directions]
+        for _, d, m in heapq.merge(*streams, key=lambda item: item[0]):
+            try:
+                msg = mav.decode(bytearray(m.data))
+            except Exception:  # malformed or unknown frame: only its raw bytes are usable
+                continue
+            yield d, m, msg
+
+    def decoded(self, direction: Direction, name: str) -> list[LogMessage]:
+        """Decoded JSON messages of one MAVLink type, e.g. decoded("rx", "ATTITUDE_QUATERNION")."""
+        return self.messages(f"/mavlink/{direction}/{name}")
+
+    def state(self) -> list[LogMessage]:
+        return self.messages(STATE_TOPIC)
+
+    def events(self) -> list[dict[str, Any]]:
+        return [m.value for m in self.messages(EVENTS_TOPIC)]
+
+    def metadata_json(self, name: str) -> Any:
+        """The JSON document of a metadata record written as json_metadata."""
+        record = self.metadata.get(name)
+        if record is None or "json" not in record:
+            raise LogError(
+                f"metadata {name!r}: expected a JSON metadata record, found "
+                f"{'none' if record is None else sorted(record)}"
+            )
+        try:
+            return json.loads(record["json"])
+        except ValueError as e:
+            raise LogError(f"metadata {name!r}: expected JSON, found {e}") from e
+
+    def describe(self) -> str:
+        """One line: complete or truncated, and how much was recovered."""
+        if not self.truncated:
+            return f"{self.path}: complete, {self.recovered_messages} messages"
+        expected = (
+            f" of {self.expected_messages}" if self.expected_messages is not None else ""
+        )
+        return (
+            f"{self.path}: truncated or incomplete ({self.error or 'no footer'}); recovered "
+            f"{self.recovered_messages}{expected} messages from the first "
+            f"{self.bytes_recovered} of {self.bytes_total} bytes"
+        )
+
+
+class _StrictReader:
+    """File wrapper: a read that cannot return every byte asked for returns nothing (EOF)."""
+
+    def __init__(self, f: IO[bytes]) -> None:
+        self._f = f
+        self.pos = 0
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        if n is not None and n >= 0 and len(data) < n:
+            return b""
+        self.pos += len(data)
+        return data
+
+
+def read_log(path: str | os.PathLike[str]) -> FlightLogContents:
+    """Read a flight log; recovers every complete chunk of a truncated file.
+
+    Raises LogError if the file cannot be opened or is not MCAP (including a file cut inside
+    the 8-byte magic); never raises for a file truncated or damaged after the magic.
+    """
+    p = os.fspath(path)
+    try:
+        f = open(p, "rb")
+    except OSError as e:
+        raise LogError(f"cannot open log {p}: {e}") from e
+    with f:
+        try:
+            size = os.fstat(f.fileno()).st_size
+            head = f.read(len(MCAP_MAGIC))
+            f.seek(0)
+        except OSError as e:
+            raise LogError(f"cannot read log {p}: {e}") from e
+        if head != MCAP_MAGIC:
+            if head and MCAP_MAGIC.startswith(head):
+                raise LogError(
+                    f"{p}: expected an MCAP file, found only {len(head)} bytes of its magic "
+                    "(file cut before any record)"
+                )
+            raise LogError(
+                f"{p}: expected an MCAP file (magic {MCAP_MAGIC!r}), found {head[:8]!r}"
+            )
+        contents = FlightLogContents(path=p, bytes_total=size)
+        _read_records(f, contents)
+    return contents
+
+
+def _read_records(f: IO[bytes], out: FlightLogContents) -> None:
+    strict = _StrictReader(f)
+    reader = StreamReader(
+        strict,  # type: ignore[arg-type]
+        validate_crcs=True,
+        record_size_limit=max(out.bytes_total, 1),
+    )
+    channels: dict[int, Channel] = {}
+    schemas: dict[int, Schema] = {}
+    footer_seen = False
+    try:
+        for record in reader.records:
+            if isinstance(record, Message):
+                channel = channels.get(record.channel_id)
+                if channel is None:
+                    continue  # a message before its channel: not written by this project
+                topic_list = out.by_topic.get(channel.topic)
+                if topic_list is None:
+                    topic_list = out.by_topic[channel.topic] = []
+                topic_list.append(
+                    LogMessage(
+                        channel.topic,
+                        record.log_time,
+                        record.publish_time,
+                        record.sequence,
+                        record.data,
+                        channel.message_encoding == "json",
+                    )
+                )
+                out.recovered_messages += 1
+            elif isinstance(record, Channel):
+                if record.id not in channels:
+                    channels[record.id] = record
+                    _add_channel_info(out, record, schemas.get(record.schema_id))
+            elif isinstance(record, Schema):
+                schemas.setdefault(record.id, record)
+            elif isinstance(record, Metadata):
+                out.metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Statistics):
+                out.expected_messages = record.message_count
+            elif isinstance(record, Header):
+                out.profile, out.library = record.profile, record.library
+            elif isinstance(record, Footer):
+                footer_seen = True
+            out.bytes_recovered = strict.pos
+    except EndOfFile:
+        out.error = (
+            "file ends inside the closing magic"
+            if footer_seen
+            else f"file ends before the footer (at byte {out.bytes_total})"
+        )
+    except InvalidMagic:
+        out.error = "bad closing magic"
+    except (McapError, CRCValidationError, zlib.error, struct.error, UnicodeDecodeError) as e:
+        out.error = f"damaged record: {e}"
+    except Exception as e:  # zstd/lz4 errors have no common base; stop and report
+        out.error = f"damaged record: {type(e).__name__}: {e}"
+    else:
+        out.bytes_recovered = strict.pos
+    out.truncated = out.error is not None or not footer_seen
+    if out.truncated and out.error is None:
+        out.error = "no footer"
+
+
+def _add_channel_info(out: FlightLogContents, channel: Channel, schema: Schema | None) -> None:
+    parsed: Any = None
+    if schema is not None and schema.encoding == "jsonschema":
+        try:
+            parsed = json.loads(schema.data)
+        except ValueError:
+            parsed = None
+    out.channels[channel.topic] = ChannelInfo(
+        topic=channel.topic,
+        message_encoding=channel.message_encoding,
+        schema_name=schema.name if schema is not None else "",
+        schema_encoding=schema.encoding if schema is not None else "",
+        schema=parsed,
+        metadata=dict(channel.metadata),
+    )

@@ -1,0 +1,436 @@
+"""FlightLogWriter: every MAVLink frame, the controller state and Foxglove poses to one MCAP file.
+
+Layout (DESIGN.md §6):
+
+=========================== ================= ===============================================
+topic                       message encoding  content
+=========================== ================= ===============================================
+/mavlink/raw/rx, raw/tx     ``mavlink``       the frame's exact wire bytes (v1 or v2, with the
+                            (no schema)       signature if signed); lossless, used by replay
+                                              and tlog export
+/mavlink/rx/<NAME>, tx/...  ``json``          decoded fields + ``header`` {msgid, sysid,
+                                              compid, seq}; JSON Schema "mavlink.<NAME>"
+                                              generated from pymavlink (schemas.py)
+/ude/state                  ``json``          controller internals per step (runner-defined);
+                                              schema "ude.State" derived from the first record
+/ude/events                 ``json``          {kind, text, ...}; schema "ude.Event"
+/pose/actual, /reference    ``json``          foxglove.PoseInFrame in frame "ned"
+/tf                         ``json``          foxglove.FrameTransform world (ENU) -> ned, 1 Hz
+=========================== ================= ===============================================
+
+Schemas and channels are registered on first use. Non-finite floats in JSON: see schemas.py.
+
+Times are integer nanoseconds. ``log_time`` is the receive or send time (UNIX, given by the
+caller). ``publish_time`` is the vehicle's time where the message has one: the caller's
+``publish_time_ns``, else ``time_usec * 1000`` or ``time_boot_ms * 1_000_000`` of the message
+(nanoseconds since the vehicle booted), else the log time. The raw frame and its decoded message
+share both times.
+
+Metadata records: ``ude_offboard`` (package, pymavlink and mcap versions, dialect, encodings),
+then the caller's ``metadata`` (name -> {str: str}) and ``json_metadata`` (name -> any JSON-able
+object, stored as {"encoding": "json", "json": text}; ``FlightLogContents.metadata_json`` reads
+it back).
+
+Crash safety: the chunk in progress is closed and written, and the file flushed, as soon as
+``flush_interval_s`` (default 0.5 s) has passed since the last flush in either the wall clock
+(monotonic) or the log times. A SIGKILL therefore loses at most the last ~0.5 s; the reader
+recovers every complete chunk of a truncated file. The check runs on every write, so an idle
+writer keeps its last < 0.5 s buffered: call ``flush()`` when the loop pauses.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from types import TracebackType
+from typing import Any, Literal
+
+from mcap import __version__ as mcap_version
+from mcap.writer import CompressionType, Writer
+
+from ude_offboard import __version__
+from ude_offboard.errors import LogError
+from ude_offboard.log import foxglove, schemas
+
+Direction = Literal["rx", "tx"]
+
+RAW_ENCODING = "mavlink"
+LOG_FORMAT_VERSION = "1"
+RAW_TOPIC = {"rx": "/mavlink/raw/rx", "tx": "/mavlink/raw/tx"}
+STATE_TOPIC = "/ude/state"
+EVENTS_TOPIC = "/ude/events"
+POSE_TOPIC = {"actual": "/pose/actual", "reference": "/pose/reference"}
+TF_TOPIC = "/tf"
+TOOL_METADATA = "ude_offboard"
+
+_COMPRESSION = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
+
+
+def decoded_topic(direction: Direction, name: str) -> str:
+    """Topic of the decoded messages of one MAVLink message type."""
+    return f"/mavlink/{direction}/{name}"
+
+
+def _vehicle_time_ns(msg: Any) -> int | None:
+    t = getattr(msg, "time_usec", None)
+    if isinstance(t, int):
+        return t * 1000
+    t = getattr(msg, "time_boot_ms", None)
+    if isinstance(t, int):
+        return t * 1_000_000
+    return None
+
+
+def _pymavlink_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("pymavlink")
+    except Exception:  # metadata missing in odd installs: not worth failing a flight
+        return "unknown"
+
+
+class FlightLogWriter:
+    """Writes one flight's MCAP log. Thread-safe; use as a context manager.
+
+    ``path``: the .mcap file (created or overwritten). ``metadata``: MCAP metadata records,
+    name -> {key: value} with string values. ``json_metadata``: name -> JSON-able object (the
+    resolved config, the vehicle profile, ...). ``flush_interval_s``: crash-loss bound (see the
+    module docstring). ``chunk_size``: a chunk is also closed beyond this many bytes.
+    ``compression``: "zstd", "lz4" or "none". ``dialect``: pymavlink v2 dialect used to decode
+    frames written without a decoded message.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+        *,
+        json_metadata: Mapping[str, Any] | None = None,
+        flush_interval_s: float = 0.5,
+        chunk_size: int = 512 * 1024,
+        compression: str = "zstd",
+        dialect: str = "ardupilotmega",
+        tf_interval_s: float = 1.0,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        if compression not in _COMPRESSION:
+            raise LogError(
+                f"compression: expected one of {sorted(_COMPRESSION)}, found {compression!r}"
+            )
+        if not flush_interval_s > 0:
+            raise LogError(f"flush_interval_s: expected > 0, found {flush_interval_s!r}")
+        try:
+            module = importlib.import_module(f"pymavlink.dialects.v20.{dialect}")
+        except ImportError as e:
+            raise LogError(f"dialect: expected a pymavlink v2 dialect, found {dialect!r}") from e
+        self.path = os.fspath(path)
+        self._mav = module.MAVLink(None)
+        self._mav.robust_parsing = True
+        self._dialect = dialect
+        self._lock = threading.Lock()
+        self._clock_ns = clock_ns
+        self._flush_interval_ns = int(flush_interval_s * 1e9)
+        self._tf_interval_ns = int(tf_interval_s * 1e9)
+        self._last_flush_clock = clock_ns()
+        self._chunk_first_log_time: int | None = None
+        self._last_tf_log_time: int | None = None
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._decoded_channel: dict[tuple[str, type], int] = {}
+        self._closed = False
+        self.message_count = 0
+        try:
+            self._file = open(self.path, "wb")
+        except OSError as e:
+            raise LogError(f"cannot create log file {self.path}: {e}") from e
+        self._mcap = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=_COMPRESSION[compression],
+        )
+        try:
+            self._mcap.start(profile="", library=f"ude-offboard/{__version__}")
+            self._add_metadata(
+                TOOL_METADATA,
+                {
+                    "package": "ude-offboard",
+                    "package_version": __version__,
+                    "log_format_version": LOG_FORMAT_VERSION,
+                    "pymavlink_version": _pymavlink_version(),
+                    "mcap_version": mcap_version,
+                    "mavlink_dialect": dialect,
+                    "raw_encoding": "mavlink: exact MAVLink v1/v2 wire frame bytes",
+                    "nonfinite_encoding": "null, plus top-level 'nonfinite': "
+                    "{path: NaN|Infinity|-Infinity}",
+                    "publish_time": "vehicle time (time_usec or time_boot_ms, ns since boot) "
+                    "where the message has one, else log time",
+                },
+            )
+            for name, data in (metadata or {}).items():
+                self._add_metadata(name, data)
+            for name, obj in (json_metadata or {}).items():
+                self._add_json_metadata(name, obj)
+            self._file.flush()
+        except BaseException:
+            self._file.close()
+            raise
+
+    # -- context manager -------------------------------------------------------------------
+    def __enter__(self) -> FlightLogWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    # -- metadata --------------------------------------------------------------------------
+    def _add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        for key, value in data.items():
+            if not isinstance(key, str) or not isinstance(value, str):
+                raise LogError(
+                    f"metadata {name!r}: expected str -> str, found {key!r}: {type(value).__name__}"
+                )
+        self._mcap.add_metadata(name, dict(data))
+
+    def _add_json_metadata(self, name: str, obj: Any) -> None:
+        try:
+            text = json.dumps(obj, sort_keys=True, allow_nan=False)
+        except (TypeError, ValueError) as e:
+            raise LogError(f"json metadata {name!r}: expected a finite JSON-able value: {e}") from e
+        self._mcap.add_metadata(name, {"encoding": "json", "json": text})
+
+    def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Add one metadata record (string keys and values)."""
+        with self._lock:
+            self._check_open()
+            self._guard(self._add_metadata, name, data)
+
+    def write_json_metadata(self, name: str, obj: Any) -> None:
+        """Add one metadata record holding a JSON document (read with metadata_json(name))."""
+        with self._lock:
+            self._check_open()
+            self._guard(self._add_json_metadata, name, obj)
+
+    # -- messages --------------------------------------------------------------------------
+    def write_frame(
+        self,
+        direction: Direction,
+        log_time_ns: int,
+        frame: bytes | bytearray,
+        msg: Any = None,
+        publish_time_ns: int | None = None,
+    ) -> None:
+        """Log one MAVLink frame received ("rx") or sent ("tx").
+
+        ``frame`` is the exact wire bytes; ``msg`` the pymavlink message decoded from it, if
+        the caller has one (else the frame is decoded here; a frame that does not decode is
+        kept on the raw topic only).
+        """
+        raw_topic = RAW_TOPIC.get(direction)
+        if raw_topic is None:
+            raise LogError(f"direction: expected 'rx' or 'tx', found {direction!r}")
+        data = bytes(frame)
+        with self._lock:
+            self._check_open()
+            if msg is None:
+                msg = self._decode(data)
+            if msg is not None and not type(msg).msgname:
+                msg = None  # pymavlink's BAD_DATA and the like: raw topic only
+            if publish_time_ns is None:
+                vehicle_ns = _vehicle_time_ns(msg) if msg is not None else None
+                publish_time_ns = log_time_ns if vehicle_ns is None else vehicle_ns
+            self._guard(self._add, self._raw_channel(raw_topic), log_time_ns, publish_time_ns, data)
+            if msg is not None:
+                channel = self._decoded_channel.get((direction, type(msg)))
+                if channel is None:
+                    channel = self._register_decoded(direction, type(msg))
+                payload = schemas.encode_json(schemas.mavlink_to_json_obj(msg))
+                self._guard(self._add, channel, log_time_ns, publish_time_ns, payload)
+            self._maybe_flush(log_time_ns)
+
+    def write_state(
+        self, log_time_ns: int, state: Mapping[str, Any], publish_time_ns: int | None = None
+    ) -> None:
+        """Log one control step's internals (a mapping of JSON-able values) on /ude/state."""
+        with self._lock:
+            self._check_open()
+            channel = self._channels.get(STATE_TOPIC)
+            if channel is None:
+                channel = self._register_json(
+                    STATE_TOPIC, "ude.State", schemas.state_json_schema(state)
+                )
+            self._write_json(channel, log_time_ns, state, publish_time_ns)
+
+    def write_event(self, log_time_ns: int, kind: str, text: str, **fields: Any) -> None:
+        """Log an event (mode drop, failsafe, stage change, ...) on /ude/events."""
+        with self._lock:
+            self._check_open()
+            channel = self._channels.get(EVENTS_TOPIC)
+            if channel is None:
+                channel = self._register_json(EVENTS_TOPIC, "ude.Event", schemas.EVENT_SCHEMA)
+            self._write_json(channel, log_time_ns, {"kind": kind, "text": text, **fields}, None)
+            # events are rare and precious: never leave one in the buffer
+            self._flush_now()
+
+    def write_pose(
+        self,
+        log_time_ns: int,
+        which: Literal["actual", "reference"],
+        pos_ned_m: Sequence[float],
+        q_wxyz: Sequence[float],
+    ) -> None:
+        """Log a foxglove.PoseInFrame (frame "ned") on /pose/actual or /pose/reference.
+
+        The first pose, and then one per ``tf_interval_s`` of log time, also writes the
+        world (ENU) -> ned transform on /tf.
+        """
+        topic = POSE_TOPIC.get(which)
+        if topic is None:
+            raise LogError(f"pose: expected 'actual' or 'reference', found {which!r}")
+        with self._lock:
+            self._check_open()
+            if (
+                self._last_tf_log_time is None
+                or abs(log_time_ns - self._last_tf_log_time) >= self._tf_interval_ns
+            ):
+                self._last_tf_log_time = log_time_ns
+                tf_channel = self._channels.get(TF_TOPIC)
+                if tf_channel is None:
+                    tf_channel = self._register_json(
+                        TF_TOPIC, "foxglove.FrameTransform", foxglove.FRAME_TRANSFORM_SCHEMA
+                    )
+                self._write_json(
+                    tf_channel, log_time_ns, foxglove.world_to_ned_transform(log_time_ns), None
+                )
+            channel = self._channels.get(topic)
+            if channel is None:
+                channel = self._register_json(
+                    topic, "foxglove.PoseInFrame", foxglove.POSE_IN_FRAME_SCHEMA
+                )
+            self._write_json(
+                channel, log_time_ns, foxglove.pose_in_frame(log_time_ns, pos_ned_m, q_wxyz), None
+            )
+
+    def flush(self) -> None:
+        """Close the chunk in progress and flush the file (what a crash can lose is now 0)."""
+        with self._lock:
+            if not self._closed:
+                self._flush_now()
+
+    def close(self) -> None:
+        """Write the summary section and close the file. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            try:
+                self._mcap.finish()
+                self._file.flush()
+            except OSError as e:
+                raise LogError(f"cannot finish log file {self.path}: {e}") from e
+            finally:
+                self._file.close()
+
+    # -- internals (called with the lock held) -----------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise LogError(f"log {self.path}: expected an open writer, found it closed")
+
+    def _guard(self, fn: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return fn(*args)
+        except OSError as e:
+            raise LogError(f"cannot write log file {self.path}: {e}") from e
+
+    def _decode(self, frame: bytes) -> Any:
+        try:
+            return self._mav.decode(bytearray(frame))
+        except Exception:  # any malformed or unknown frame: raw topic only
+            return None
+
+    def _raw_channel(self, topic: str) -> int:
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._mcap.register_channel(
+                topic,
+                RAW_ENCODING,
+                0,
+                {"content": "exact MAVLink v1/v2 wire frame bytes", "dialect": self._dialect},
+            )
+            self._channels[topic] = channel
+        return channel
+
+    def _register_json(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> int:
+        schema_id = self._mcap.register_schema(
+            schema_name, "jsonschema", schemas.schema_bytes(schema)
+        )
+        channel = self._mcap.register_channel(topic, "json", schema_id)
+        self._channels[topic] = channel
+        return channel
+
+    def _register_decoded(self, direction: Direction, msg_class: type) -> int:
+        topic = decoded_topic(direction, msg_class.msgname)
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._register_json(
+                topic, f"mavlink.{msg_class.msgname}", schemas.mavlink_json_schema(msg_class)
+            )
+        self._decoded_channel[(direction, msg_class)] = channel
+        return channel
+
+    def _write_json(
+        self,
+        channel: int,
+        log_time_ns: int,
+        obj: Mapping[str, Any],
+        publish_time_ns: int | None,
+    ) -> None:
+        try:
+            payload = schemas.encode_json(obj)
+        except (TypeError, ValueError) as e:
+            raise LogError(f"log record: expected JSON-able values, found {e}") from e
+        self._guard(
+            self._add,
+            channel,
+            log_time_ns,
+            log_time_ns if publish_time_ns is None else publish_time_ns,
+            payload,
+        )
+        self._maybe_flush(log_time_ns)
+
+    def _add(self, channel: int, log_time_ns: int, publish_time_ns: int, data: bytes) -> None:
+        seq = self._sequence.get(channel, 0)
+        self._sequence[channel] = seq + 1
+        self._mcap.add_message(channel, log_time_ns, data, publish_time_ns, seq & 0xFFFFFFFF)
+        self.message_count += 1
+        if self._chunk_first_log_time is None:
+            self._chunk_first_log_time = log_time_ns
+
+    def _maybe_flush(self, log_time_ns: int) -> None:
+        first = self._chunk_first_log_time
+        if (first is not None and abs(log_time_ns - first) >= self._flush_interval_ns) or (
+            self._clock_ns() - self._last_flush_clock >= self._flush_interval_ns
+        ):
+            self._flush_now()
+
+    def _flush_now(self) -> None:
+        self._guard(self._mcap.flush)
+        self._chunk_first_log_time = None
+        self._last_flush_clock = self._clock_ns()

@@ -1,0 +1,149 @@
+"""`ude-offboard replay LOG --rerun | --to URL`.
+
+--rerun rebuilds the controller and the mission from the log's metadata (the resolved
+config and flight options), feeds them the logged telemetry frames in the order they were
+received, and compares every command with the logged one, field by field and exactly: the
+loop is deterministic (its only inputs are the telemetry and the step at which the session
+became active, both in the log). Exit 1 with a summary of the first mismatches.
+
+--to resends the vehicle's frames (exact bytes) at their recorded timing, scaled by
+--speed, so a ground station can watch a past flight.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass, field
+
+from ude_offboard.control import Cascade
+from ude_offboard.control.params import params_from_dict
+from ude_offboard.errors import LinkError, LogError
+from ude_offboard.link.codec import TelemetryAssembler
+from ude_offboard.log import read_log
+
+COMPARED = ("valid", "thrust_n", "torque_frd_nm", "q_m_wxyz", "omega_m_frd_rad_s", "q_r_wxyz")
+
+
+@dataclass
+class RerunResult:
+    steps: int = 0
+    compared: int = 0
+    mismatches: list[str] = field(default_factory=list)
+    mismatch_count: int = 0
+    truncated: bool = False
+    recovered_messages: int = 0
+    note: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.mismatch_count == 0 and self.compared > 0
+
+
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def rerun(path: str, max_reported: int = 10) -> RerunResult:
+    from ude_offboard.runner import FlightSpec, build_mission
+
+    contents = read_log(path)
+    res = RerunResult(truncated=contents.truncated,
+                      recovered_messages=contents.recovered_messages)
+    config = contents.metadata_json("config")
+    flight = contents.metadata_json("flight")
+    if config is None or flight is None:
+        raise LogError(f"{path}: expected 'config' and 'flight' metadata, found "
+                       f"{sorted(contents.metadata)}")
+    params = params_from_dict(config)
+    spec = FlightSpec(**flight)
+    mission, _ = build_mission(spec, params, csv_text=contents.metadata_json("trajectory"))
+    cascade = Cascade(params)
+    records = [m.value for m in contents.messages("/ude/state") if m.value is not None]
+    assembler = TelemetryAssembler()
+    k = 0
+    activated = False
+    for _, msg in contents.mavlink("rx"):
+        sample = assembler.feed(msg)
+        if sample is None:
+            continue
+        if k >= len(records):
+            break  # the log ends (or was cut) before this step's state was written
+        rec = records[k]
+        k += 1
+        res.steps += 1
+        if rec["t_s"] != sample.t_s:
+            res.mismatch_count += 1
+            res.mismatches.append(f"step {k}: telemetry time {sample.t_s} != logged {rec['t_s']}")
+            break
+        if not rec["active"]:
+            continue
+        if not activated:
+            activated = True
+            cascade.reset()
+        ref = mission.reference(rec["t_mission_s"], sample.meas)
+        cmd = cascade.update(sample.dt_s, sample.meas, ref)
+        mine = {
+            "valid": cmd.valid,
+            "thrust_n": cmd.thrust_n,
+            "torque_frd_nm": list(cmd.torque_frd_nm),
+            "q_m_wxyz": list(cmd.q_ref_wxyz),
+            "omega_m_frd_rad_s": list(cmd.omega_ref_frd_rad_s),
+            "q_r_wxyz": list(cascade.state.q_r_wxyz),
+        }
+        res.compared += 1
+        for name in COMPARED:
+            if not _same(mine[name], rec[name]):
+                res.mismatch_count += 1
+                if len(res.mismatches) < max_reported:
+                    res.mismatches.append(f"t {rec['t_s']:.3f} s: {name} replayed {mine[name]} "
+                                          f"!= logged {rec[name]}")
+    if res.truncated:
+        res.note = (f"log truncated: recovered {res.recovered_messages} messages, "
+                    f"{len(records)} controller steps")
+    return res
+
+
+def resend(path: str, url: str, speed: float = 1.0) -> int:
+    """Send the logged vehicle frames to `url` at the recorded pace; returns frames sent."""
+    from ude_offboard.link.connection import open_raw
+
+    if not speed > 0.0:
+        raise LinkError(f"--speed: expected > 0, found {speed}")
+    contents = read_log(path)
+    frames = contents.frames("rx")
+    if not frames:
+        return 0
+    out = open_raw(url)
+    try:
+        t0_log = frames[0].log_time_ns
+        t0 = time.monotonic()
+        for f in frames:
+            due = t0 + (f.log_time_ns - t0_log) * 1e-9 / speed
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            out.write(f.data)
+    finally:
+        out.close()
+    return len(frames)
+
+
+def replay_main(args: argparse.Namespace) -> int:
+    if args.to:
+        n = resend(args.log, args.to, args.speed)
+        print(f"resent {n} vehicle frames to {args.to}")
+        return 0
+    res = rerun(args.log)
+    if res.note:
+        print(res.note)
+    print(f"replayed {res.steps} steps, compared {res.compared} commands: "
+          + ("all identical" if res.ok else f"{res.mismatch_count} mismatching fields"))
+    for line in res.mismatches:
+        print("  " + line)
+    return 0 if res.ok else 1

@@ -1,0 +1,141 @@
+"""Flight reports: the paper's Table II metrics and link health, from a flight's records.
+
+Inputs are the per-step `/ude/state` records the runner logs (see runner.py for the
+fields), the send times of the setpoints and the logged events. Metrics:
+- position RMSE per axis (m) of pos_ned_m against the position reference;
+- roll, pitch, yaw tracking RMSE (deg), each against q_m (the reference model's output,
+  what the attitude loop tracks) and against q_r (the thrust-vectoring target): the error is
+  the ZYX Euler angle difference wrapped to (-180, 180], as the paper plots E_Roll etc.;
+- setpoint rate (Hz) and receive-to-send latency p50/p99 (ms);
+- failsafe, mode-drop and stage events.
+The default window is the mission proper: the records after the flight plan's take-off,
+settle and ramp stages (or all active records for missions without them).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ude_offboard.control import quaternion as qm
+
+PLAN_STAGES = ("takeoff", "settle", "ramp")
+
+
+@dataclass(frozen=True)
+class FlightReport:
+    window_s: tuple[float, float]
+    samples: int
+    rmse_pos_m: tuple[float, float, float]
+    rmse_att_vs_qm_deg: tuple[float, float, float]
+    rmse_att_vs_qr_deg: tuple[float, float, float]
+    max_pos_err_m: tuple[float, float, float]
+    setpoint_rate_hz: float
+    latency_p50_ms: float
+    latency_p99_ms: float
+    events: list[dict] = field(default_factory=list)
+    stages: dict[str, float] = field(default_factory=dict)  # stage name -> first time (s)
+    recovered_note: str = ""
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2, allow_nan=False, default=_nan_safe)
+
+
+def _nan_safe(x: object) -> object:
+    return None if isinstance(x, float) and not math.isfinite(x) else x
+
+
+def _wrap_deg(a: np.ndarray) -> np.ndarray:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def euler_errors_deg(q: Sequence[Sequence[float]], q_ref: Sequence[Sequence[float]]) -> np.ndarray:
+    """(N, 3) roll/pitch/yaw differences euler(q_ref) - euler(q), wrapped, in degrees."""
+    e = np.array([qm.to_euler_zyx(tuple(a)) for a in q]) if len(q) else np.zeros((0, 3))
+    r = np.array([qm.to_euler_zyx(tuple(b)) for b in q_ref]) if len(q_ref) else np.zeros((0, 3))
+    return _wrap_deg(np.degrees(r - e))
+
+
+def _rmse(x: np.ndarray) -> tuple[float, float, float]:
+    if x.size == 0:
+        return (math.nan, math.nan, math.nan)
+    return tuple(float(v) for v in np.sqrt(np.mean(x * x, axis=0)))  # type: ignore[return-value]
+
+
+def default_window(records: Sequence[Mapping]) -> tuple[float, float]:
+    active = [r for r in records if r.get("active", True)]
+    mission = [r for r in active if r.get("stage_name") not in PLAN_STAGES]
+    use = mission or active
+    if not use:
+        return (math.nan, math.nan)
+    return (float(use[0]["t_s"]), float(use[-1]["t_s"]))
+
+
+def build_report(
+    records: Sequence[Mapping],
+    setpoint_times_s: Iterable[float] = (),
+    events: Iterable[Mapping] = (),
+    window: tuple[float, float] | None = None,
+) -> FlightReport:
+    if window is None:
+        window = default_window(records)
+    t0, t1 = window
+    sel = [r for r in records if r.get("active", True) and t0 <= r["t_s"] <= t1]
+    pos = np.array([r["pos_ned_m"] for r in sel], dtype=float).reshape(-1, 3)
+    ref = np.array([r["pos_ref_ned_m"] for r in sel], dtype=float).reshape(-1, 3)
+    e_pos = ref - pos
+    q = [r["q_wxyz"] for r in sel]
+    e_qm = euler_errors_deg(q, [r["q_m_wxyz"] for r in sel])
+    e_qr = euler_errors_deg(q, [r["q_r_wxyz"] for r in sel])
+    lat = np.array([r["latency_s"] for r in sel if r.get("latency_s") is not None], dtype=float)
+    times = sorted(t for t in setpoint_times_s if t0 <= t <= t1)
+    rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 else 0.0
+    stages: dict[str, float] = {}
+    for r in records:
+        stages.setdefault(str(r.get("stage_name", "")), float(r["t_s"]))
+    return FlightReport(
+        window_s=(float(t0), float(t1)),
+        samples=len(sel),
+        rmse_pos_m=_rmse(e_pos),
+        rmse_att_vs_qm_deg=_rmse(e_qm),
+        rmse_att_vs_qr_deg=_rmse(e_qr),
+        max_pos_err_m=tuple(float(v) for v in np.max(np.abs(e_pos), axis=0))
+        if len(sel) else (math.nan,) * 3,  # type: ignore[arg-type]
+        setpoint_rate_hz=float(rate),
+        latency_p50_ms=float(np.percentile(lat, 50) * 1e3) if lat.size else math.nan,
+        latency_p99_ms=float(np.percentile(lat, 99) * 1e3) if lat.size else math.nan,
+        events=[dict(e) for e in events],
+        stages=stages,
+    )
+
+
+def format_report(rep: FlightReport, title: str = "Tracking (Table II metrics)") -> str:
+    def f(v: float, nd: int) -> str:
+        return "-" if not math.isfinite(v) else f"{v:.{nd}f}"
+
+    lines = [
+        f"{title}: window {f(rep.window_s[0], 2)}-{f(rep.window_s[1], 2)} s, "
+        f"{rep.samples} samples",
+        f"{'metric':<26}{'x / roll':>12}{'y / pitch':>12}{'z / yaw':>12}",
+        f"{'position RMSE (m)':<26}" + "".join(f"{f(v, 4):>12}" for v in rep.rmse_pos_m),
+        f"{'position max |err| (m)':<26}" + "".join(f"{f(v, 4):>12}" for v in rep.max_pos_err_m),
+        f"{'attitude RMSE vs q_m (deg)':<26}"
+        + "".join(f"{f(v, 3):>12}" for v in rep.rmse_att_vs_qm_deg),
+        f"{'attitude RMSE vs q_r (deg)':<26}"
+        + "".join(f"{f(v, 3):>12}" for v in rep.rmse_att_vs_qr_deg),
+        f"setpoint rate {f(rep.setpoint_rate_hz, 1)} Hz; receive-to-send latency "
+        f"p50 {f(rep.latency_p50_ms, 3)} ms, p99 {f(rep.latency_p99_ms, 3)} ms",
+    ]
+    if rep.stages:
+        lines.append("stages: " + ", ".join(f"{k} @ {v:.2f} s" for k, v in rep.stages.items()))
+    notable = [e for e in rep.events if e.get("kind") in ("failsafe", "mode_drop", "failstop")]
+    lines.append(f"events: {len(rep.events)} ({len(notable)} failsafe/mode-drop)")
+    for e in notable:
+        lines.append(f"  {e.get('t_s', '?')}: {e.get('kind')}: {e.get('text', '')}")
+    if rep.recovered_note:
+        lines.append(rep.recovered_note)
+    return "\n".join(lines)

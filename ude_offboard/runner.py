@@ -1,0 +1,413 @@
+"""The one place that wires link + control + log into the control loop.
+
+One control step per telemetry tick (200 Hz on the Mambo): the session assembles a
+`TelemetrySample` from the vehicle's messages, the mission gives the reference at the
+vehicle's time, the cascade computes the command and the session turns it into a
+setpoint (or refuses to: fail-stop). Every frame both ways, the controller state, the
+poses and the session's events go to the MCAP log.
+
+Time: the mission clock is the vehicle's clock (`TelemetrySample.t_s`) from the moment
+the session became ACTIVE (armed and in OFFBOARD): references never depend on the wall
+clock. Wall time (`time.monotonic`) only drives the session's heartbeats, retries and
+staleness checks. The cascade is reset when the session becomes ACTIVE, so nothing
+integrates while the vehicle sits on the ground.
+
+`/ude/state` records (one per control step; report.py reads them):
+  t_s, t_mission_s, active, stage, stage_name, valid, sent, latency_s (receive of the
+  tick-completing frame to send of the setpoint), pos_ned_m, vel_ned_m_s, q_wxyz,
+  omega_frd_rad_s, accel_frd_m_s2, pos_ref_ned_m, vel_ref_ned_m_s, yaw_ref_rad,
+  q_r_wxyz, q_m_wxyz, omega_m_frd_rad_s, thrust_n, torque_frd_nm, controller (Cascade.state).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ude_offboard import __version__
+from ude_offboard.config import load_params
+from ude_offboard.control import Cascade, Command, Measurement
+from ude_offboard.control.missions import CsvTrajectory, Hover, Lissajous, Mission
+from ude_offboard.control.params import ControllerParams, params_to_dict
+from ude_offboard.control.sequence import FlightPlan
+from ude_offboard.errors import ConfigError
+from ude_offboard.link import Link, OffboardSession, SessionConfig, get_profile
+from ude_offboard.log import FlightLogWriter
+from ude_offboard.paths import default_config_path
+
+MISSIONS = ("hover", "lissajous", "toss", "trajectory")
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """What to fly and how: everything the CLI's flight options resolve to."""
+
+    connect: str
+    output: str = "actuator"
+    mission: str = "lissajous"
+    trajectory_csv: str | None = None
+    duration_s: float = 60.0
+    config_path: str | None = None
+    preset: str = "default"
+    controller: str | None = None
+    profile: str = "px4"
+    log_path: str | None = None
+    rate_hz: float = 200.0
+    stale_s: float = 0.1
+    setup_timeout_s: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.output not in ("attitude", "actuator"):
+            raise ConfigError("output", "attitude or actuator", self.output)
+        if self.mission not in MISSIONS:
+            raise ConfigError("mission", " | ".join(MISSIONS), self.mission)
+        if self.mission == "trajectory" and not self.trajectory_csv:
+            raise ConfigError("trajectory", "a CSV file for --mission trajectory", None)
+        if not (isinstance(self.duration_s, (int, float)) and self.duration_s > 0
+                and math.isfinite(self.duration_s)):
+            raise ConfigError("duration", "a number of seconds > 0", self.duration_s)
+
+
+def build_mission(spec: FlightSpec, params: ControllerParams, csv_text: str | None = None
+                  ) -> tuple[Mission, float]:
+    """The mission and the total plan time to fly (take-off and ramp included).
+
+    `csv_text` is the trajectory file's content when it is already at hand (replay keeps
+    it in the log's metadata); otherwise the file named in the spec is read."""
+    if spec.mission == "toss":
+        from ude_offboard.control.toss_recovery import TossRecovery
+
+        return TossRecovery(vehicle=params.vehicle), spec.duration_s
+    if spec.mission == "hover":
+        plan = FlightPlan(Hover((0.0, 0.0, -1.0)), ramp_s=0.0)
+    elif spec.mission == "lissajous":
+        plan = FlightPlan(Lissajous())
+    else:
+        path = Path(spec.trajectory_csv or "")
+        text = csv_text if csv_text is not None else read_trajectory(path)
+        plan = FlightPlan(CsvTrajectory.from_text(text, source=str(path)), ramp_s=0.0)
+    return plan, plan.mission_start_s + spec.duration_s
+
+
+def read_trajectory(path: Path) -> str:
+    try:
+        return path.read_text()
+    except OSError as e:
+        raise ConfigError("trajectory", "a readable CSV file", f"{path}: {e.strerror}") from None
+
+
+@dataclass
+class FlightResult:
+    log_path: str | None
+    steps: int = 0
+    active_steps: int = 0
+    invalid_steps: int = 0
+    events: list[dict] = field(default_factory=list)
+    completed: bool = False
+    reason: str = ""
+
+
+class Runner:
+    """Fly one mission over an open Link; `run()` returns when done, failed or stopped."""
+
+    def __init__(self, spec: FlightSpec, params: ControllerParams, link: Link,
+                 log: FlightLogWriter | None = None,
+                 status: Callable[[str], None] | None = None) -> None:
+        self.spec = spec
+        self.params = params
+        self.link = link
+        self.log = log
+        self.status = status
+        self.cascade = Cascade(params)
+        self.mission, self.plan_s = build_mission(spec, params)
+        self.session = OffboardSession(
+            get_profile(spec.profile), params.vehicle,
+            SessionConfig(output=spec.output, rate_hz=spec.rate_hz, stale_s=spec.stale_s),
+        )
+        self.stop_requested = threading.Event()
+        self.result = FlightResult(log_path=spec.log_path)
+        self._rx_ns: dict[int, int] = {}
+        self._t_active: float | None = None
+        self._last_status = 0.0
+        self._sent_times: list[float] = []
+        link.hook = self._on_frame
+
+    # -- logging -------------------------------------------------------------------
+    def _on_frame(self, direction: str, t_ns: int, raw: bytes, msg: Any) -> None:
+        if direction == "rx" and msg is not None:
+            self._rx_ns[id(msg)] = t_ns
+        if self.log is not None:
+            self.log.write_frame(direction, t_ns, raw, msg)
+
+    def _events(self) -> None:
+        for ev in self.session.pop_events():
+            rec = {"t_s": ev.t_s, "kind": ev.kind, "text": ev.text}
+            self.result.events.append(rec)
+            if self.log is not None:
+                self.log.write_event(time.time_ns(), ev.kind, ev.text, t_s=ev.t_s)
+            if self.status is not None:
+                self.status(f"[{ev.kind}] {ev.text}")
+
+    # -- the loop ------------------------------------------------------------------
+    def run(self) -> FlightResult:
+        setup_deadline = time.monotonic() + self.spec.setup_timeout_s
+        stopping = False
+        while True:
+            now = time.monotonic()
+            if self.stop_requested.is_set() and not stopping:
+                stopping = True
+                self.result.reason = self.result.reason or "stopped"
+                self._send(self.session.stop(now))
+            msgs = self.link.recv(timeout_s=0.02)
+            now = time.monotonic()
+            for msg in msgs:
+                sample = self.session.on_message(msg, now)
+                if sample is not None:
+                    self._step(sample, msg, now)
+            self._send(self.session.tick(time.monotonic()))
+            self._events()
+            self._rx_ns.clear()
+            if self.session.done:
+                break
+            if not stopping and self._t_active is None and now > setup_deadline:
+                self.result.reason = f"vehicle not active after {self.spec.setup_timeout_s:g} s"
+                self.stop_requested.set()
+        self._events()
+        return self.result
+
+    def _send(self, out: list) -> None:
+        for m in out:
+            self.link.send(m)
+
+    def _step(self, sample: Any, msg: Any, now: float) -> None:
+        self.result.steps += 1
+        meas: Measurement = sample.meas
+        session = self.session
+        if session.active and self._t_active is None:
+            self._t_active = sample.t_s
+            self.cascade.reset()
+        active = session.active and self._t_active is not None
+        t_m = sample.t_s - self._t_active if active else 0.0
+        ref = None
+        if active:
+            ref = self.mission.reference(t_m, meas)
+            cmd = self.cascade.update(sample.dt_s, meas, ref)
+            self.result.active_steps += 1
+            if not cmd.valid:
+                self.result.invalid_steps += 1
+        else:
+            cmd = session.idle_command(sample)
+        out = session.setpoint(cmd, sample, now)
+        self._send(out)
+        sent_ns = time.time_ns()
+        rx_ns = self._rx_ns.get(id(msg))
+        latency = (sent_ns - rx_ns) * 1e-9 if (out and rx_ns is not None) else None
+        if out:
+            self._sent_times.append(sample.t_s)
+        if active and not self.stop_requested.is_set() and t_m >= self.plan_s:
+            self.result.completed = True
+            self.result.reason = "mission complete"
+            self.stop_requested.set()
+        self._log_step(sample, meas, ref, cmd, active, t_m, bool(out), latency)
+        self._print_status(sample, meas, ref, active, now)
+
+    def _log_step(self, sample: Any, meas: Measurement, ref: Any, cmd: Command, active: bool,
+                  t_m: float, sent: bool, latency: float | None) -> None:
+        if self.log is None:
+            return
+        st = self.cascade.state
+        pos_ref = ref.pos_ned_m if ref is not None else meas.pos_ned_m
+        rec = {
+            "t_s": sample.t_s,
+            "t_mission_s": t_m,
+            "active": active,
+            "stage": getattr(self.mission, "stage", 0) if active else -1,
+            "stage_name": getattr(self.mission, "stage_name", "") if active else "setup",
+            "valid": cmd.valid,
+            "sent": sent,
+            "latency_s": latency,
+            "pos_ned_m": list(meas.pos_ned_m),
+            "vel_ned_m_s": list(meas.vel_ned_m_s),
+            "q_wxyz": list(meas.q_wxyz),
+            "omega_frd_rad_s": list(meas.omega_frd_rad_s),
+            "accel_frd_m_s2": list(meas.accel_frd_m_s2),
+            "pos_ref_ned_m": list(pos_ref),
+            "vel_ref_ned_m_s": list(ref.vel_ned_m_s) if ref is not None else [0.0, 0.0, 0.0],
+            "yaw_ref_rad": ref.yaw_rad if ref is not None else 0.0,
+            "q_r_wxyz": list(st.q_r_wxyz),
+            "q_m_wxyz": list(cmd.q_ref_wxyz),
+            "omega_m_frd_rad_s": list(cmd.omega_ref_frd_rad_s),
+            "thrust_n": cmd.thrust_n,
+            "torque_frd_nm": list(cmd.torque_frd_nm),
+            "controller": st.as_dict(),
+        }
+        t_ns = time.time_ns()
+        pub = round(sample.t_s * 1e9)
+        self.log.write_state(t_ns, rec, publish_time_ns=pub)
+        self.log.write_pose(t_ns, "actual", meas.pos_ned_m, meas.q_wxyz)
+        if active:
+            self.log.write_pose(t_ns, "reference", pos_ref, cmd.q_ref_wxyz)
+
+    def _print_status(self, sample: Any, meas: Measurement, ref: Any, active: bool,
+                      now: float) -> None:
+        if self.status is None or now - self._last_status < 1.0:
+            return
+        self._last_status = now
+        if ref is not None:
+            e = [r - p for r, p in zip(ref.pos_ned_m, meas.pos_ned_m, strict=True)]
+            err = f"|e| {math.sqrt(sum(x * x for x in e)) * 1000:7.1f} mm"
+        else:
+            err = "|e|       - mm"
+        stage = getattr(self.mission, "stage_name", "") if active else self.session.state.name
+        rate = 0.0
+        recent = [t for t in self._sent_times[-400:] if t > sample.t_s - 1.0]
+        if len(recent) > 1:
+            rate = (len(recent) - 1) / max(recent[-1] - recent[0], 1e-9)
+        self._sent_times = self._sent_times[-400:]
+        self.status(f"t {sample.t_s:7.2f} s  stage {stage:<10} {err}  setpoints {rate:5.1f} Hz")
+
+
+def resolve_params(config_path: str | None, preset: str, controller: str | None
+                   ) -> ControllerParams:
+    return load_params(config_path or default_config_path(), preset=preset, controller=controller)
+
+
+def log_metadata(spec: FlightSpec, params: ControllerParams, extra: dict | None = None
+                 ) -> dict[str, Any]:
+    return {
+        "config": params_to_dict(params),
+        "flight": {k: v for k, v in spec.__dict__.items()},
+        "software": {"package": "ude-offboard", "version": __version__,
+                     "command_line": " ".join(sys.argv)},
+        **(extra or {}),
+    }
+
+
+def fly(spec: FlightSpec, params: ControllerParams | None = None,
+        status: Callable[[str], None] | None = None, extra_metadata: dict | None = None,
+        stop_event: threading.Event | None = None,
+        on_link_open: Callable[[Link], None] | None = None) -> FlightResult:
+    """Open the link and the log, fly the mission, close both (also on Ctrl-C).
+
+    `on_link_open` runs once the link is listening (the demo starts its vehicle there)."""
+    params = params or resolve_params(spec.config_path, spec.preset, spec.controller)
+    log = None
+    if spec.log_path:
+        meta = log_metadata(spec, params, extra_metadata)
+        if spec.mission == "trajectory":
+            meta["trajectory"] = read_trajectory(Path(spec.trajectory_csv or ""))
+        log = FlightLogWriter(spec.log_path, json_metadata=meta)
+    try:
+        with Link(spec.connect) as link:
+            runner = Runner(spec, params, link, log, status)
+            if on_link_open is not None:
+                on_link_open(link)
+            if stop_event is not None:
+                threading.Thread(target=lambda: (stop_event.wait(), runner.stop_requested.set()),
+                                 daemon=True).start()
+            try:
+                return runner.run()
+            except KeyboardInterrupt:
+                runner.stop_requested.set()
+                runner.result.reason = "interrupted"
+                # Finish the stop handshake (offboard stopped) briefly, then close the log.
+                deadline = time.monotonic() + 2.0
+                while not runner.session.done and time.monotonic() < deadline:
+                    for m in link.recv(timeout_s=0.02):
+                        runner.session.on_message(m, time.monotonic())
+                    runner._send(runner.session.tick(time.monotonic()))
+                return runner.result
+    finally:
+        if log is not None:
+            log.close()
+
+
+def _free_udp_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def spec_from_args(args: Any, connect: str) -> FlightSpec:
+    return FlightSpec(
+        connect=connect, output=args.output, mission=args.mission,
+        trajectory_csv=args.trajectory, duration_s=args.duration, config_path=args.config,
+        preset=args.preset, controller=args.controller,
+        profile=getattr(args, "profile", "px4"), log_path=args.log,
+    )
+
+
+def fly_simulated(spec_args: dict[str, Any], scenario: str, seed: int = 0,
+                  lockstep: bool = True, status: Callable[[str], None] | None = None,
+                  params: ControllerParams | None = None) -> FlightResult:
+    """Fly against the bundled simulated vehicle on loopback UDP (the vehicle in a thread).
+
+    `spec_args` are FlightSpec fields other than `connect`."""
+    from sim_vehicle.endpoint import SimVehicle
+    from ude_offboard.paths import scenario_path
+
+    port = _free_udp_port()
+    spec = FlightSpec(connect=f"udpin:127.0.0.1:{port}", **spec_args)
+    params = params or resolve_params(spec.config_path, spec.preset, spec.controller)
+    sim_holder: list[Any] = []
+
+    def start_vehicle(_: Link) -> None:
+        sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=str(scenario_path(scenario)),
+                         vehicle=params.vehicle, lockstep=lockstep, seed=seed)
+        sim.start()
+        sim_holder.append(sim)
+
+    extra = {"simulation": {"scenario": str(scenario), "seed": seed, "lockstep": lockstep}}
+    try:
+        return fly(spec, params, status=status, extra_metadata=extra,
+                   on_link_open=start_vehicle)
+    finally:
+        for sim in sim_holder:
+            sim.stop()
+
+
+def demo_main(args: Any) -> int:
+    from ude_offboard.report import format_report
+    from ude_offboard.report_cli import report_from_log
+
+    log_path = args.log or "demo.mcap"
+    spec = spec_from_args(args, "")
+    spec_args = {k: v for k, v in spec.__dict__.items() if k != "connect"}
+    spec_args["log_path"] = log_path
+    scenario = args.scenario or "case2_wind"
+    mode = "realtime" if args.realtime else "lockstep"
+    print(f"demo: {spec.mission} mission, {spec.output} output, scenario {scenario}, "
+          f"{mode} clock, logging to {log_path}")
+    t0 = time.monotonic()
+    res = fly_simulated(spec_args, scenario, seed=args.seed, lockstep=not args.realtime,
+                        status=print)
+    wall = time.monotonic() - t0
+    print(f"flight finished: {res.reason} ({res.active_steps} controlled steps, "
+          f"{wall:.1f} s wall)")
+    rep = report_from_log(log_path)
+    print(format_report(rep))
+    return 0 if res.completed and rep.samples > 0 else 1
+
+
+def fly_main(args: Any) -> int:
+    spec = spec_from_args(args, args.connect)
+
+    def status(line: str) -> None:
+        print(line, flush=True)
+
+    res = fly(spec, status=status)
+    print(f"flight finished: {res.reason}")
+    if spec.log_path:
+        from ude_offboard.report import format_report
+        from ude_offboard.report_cli import report_from_log
+
+        print(format_report(report_from_log(spec.log_path)))
+    return 0 if res.completed else 1
