@@ -3,8 +3,10 @@
 One tick = 4 received frames (HIGHRES_IMU, LOCAL_POSITION_NED, ATTITUDE_QUATERNION and a
 slower-rate frame: ATTITUDE_TARGET), 1 sent frame (SET_ATTITUDE_TARGET), one /ude/state record
 (~40 values, as the runner logs for the UDE cascade, paper eqs 5-31) and the actual and
-reference poses. Prints, per compression: microseconds per tick (mean and p99 of ticks) and
-megabytes per minute of flight at 200 Hz.
+reference poses. Prints, per compression: microseconds per tick (mean, p99, max: the max is a
+tick that closed a chunk, every 0.5 s), the p99 of the part a runner's receive path pays (the 4
+rx frames: chunk flushes are kept out of it), megabytes per minute of flight at 200 Hz, and
+the seconds read_log takes per minute of flight.
 
     python benchmarks/log_write.py [--seconds 20]
 """
@@ -72,7 +74,7 @@ def _state(k: int) -> dict[str, object]:
     }
 
 
-def bench(compression: str, seconds: float) -> tuple[float, float, float]:
+def bench(compression: str, seconds: float) -> dict[str, float]:
     ticks = int(seconds * RATE_HZ)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     pre = [_frames(mav, k) for k in range(ticks)]
@@ -81,6 +83,7 @@ def bench(compression: str, seconds: float) -> tuple[float, float, float]:
         path = os.path.join(tmp, "bench.mcap")
         t0_ns = time.time_ns()
         durations = []
+        rx_durations = []
         with FlightLogWriter(path, {"run": {"argv": "bench"}}, compression=compression) as log:
             for k in range(ticks):
                 rx, (tx_bytes, tx_msg) = pre[k]
@@ -88,6 +91,7 @@ def bench(compression: str, seconds: float) -> tuple[float, float, float]:
                 start = time.perf_counter_ns()
                 for frame, msg in rx:
                     log.write_frame("rx", t_ns, frame, msg)
+                rx_durations.append(time.perf_counter_ns() - start)
                 log.write_state(t_ns + 100_000, states[k])
                 log.write_frame("tx", t_ns + 200_000, tx_bytes, tx_msg)
                 log.write_pose(t_ns, "actual", (0.1, 0.2, -1.0), (1.0, 0.0, 0.0, 0.0))
@@ -99,9 +103,15 @@ def bench(compression: str, seconds: float) -> tuple[float, float, float]:
         read_s = time.perf_counter() - start
         assert not contents.truncated
     us = [d / 1000 for d in durations]
-    p99 = statistics.quantiles(us, n=100)[98]
-    mb_per_min = size / 1e6 * (60.0 / seconds)
-    return statistics.fmean(us), p99, mb_per_min, read_s / seconds * 60.0
+    rx_us = [d / 1000 for d in rx_durations]
+    return {
+        "mean": statistics.fmean(us),
+        "p99": statistics.quantiles(us, n=100)[98],
+        "max": max(us),
+        "rx_p99": statistics.quantiles(rx_us, n=100)[98],
+        "mb_min": size / 1e6 * (60.0 / seconds),
+        "read_s_min": read_s / seconds * 60.0,
+    }
 
 
 def main() -> None:
@@ -109,11 +119,17 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated flight length")
     args = parser.parse_args()
     print(f"{args.seconds:g} s of 200 Hz ticks (4 rx + 1 tx frames, state, 2 poses per tick)")
-    print("| compression | us/tick mean | us/tick p99 | MB/min | read s per flight-min |")
-    print("|---|---|---|---|---|")
+    print(
+        "| compression | us/tick mean | p99 | max | rx frames p99 us | MB/min "
+        "| read_log s per flight-min |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for compression in ("zstd", "lz4", "none"):
-        mean, p99, mb, read_min = bench(compression, args.seconds)
-        print(f"| {compression} | {mean:.0f} | {p99:.0f} | {mb:.2f} | {read_min:.2f} |")
+        r = bench(compression, args.seconds)
+        print(
+            f"| {compression} | {r['mean']:.0f} | {r['p99']:.0f} | {r['max']:.0f} "
+            f"| {r['rx_p99']:.0f} | {r['mb_min']:.2f} | {r['read_s_min']:.2f} |"
+        )
 
 
 if __name__ == "__main__":

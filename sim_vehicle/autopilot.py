@@ -123,14 +123,14 @@ def param_specs(vehicle: VehicleParams) -> dict[str, ParamSpec]:
         "MPC_LAND_SPEED": ParamSpec(0.5, PARAM_REAL32, 0.1, 0.95),
         "MPC_XY_VEL_MAX": ParamSpec(2.0, PARAM_REAL32, 0.1, 10.0),
         "MPC_TILTMAX_AIR": ParamSpec(35.0, PARAM_REAL32, 5.0, 70.0),
-        "MC_ROLL_P": ParamSpec(15.0, PARAM_REAL32, 0.0, 40.0),
-        "MC_PITCH_P": ParamSpec(15.0, PARAM_REAL32, 0.0, 40.0),
-        "MC_YAW_P": ParamSpec(6.0, PARAM_REAL32, 0.0, 20.0),
+        "MC_ROLL_P": ParamSpec(18.0, PARAM_REAL32, 0.0, 40.0),
+        "MC_PITCH_P": ParamSpec(18.0, PARAM_REAL32, 0.0, 40.0),
+        "MC_YAW_P": ParamSpec(8.0, PARAM_REAL32, 0.0, 20.0),
         "MC_YAW_WEIGHT": ParamSpec(0.4, PARAM_REAL32, 0.0, 1.0),
         # Rate loop as closed-loop bandwidths (1/s); torque = J * (K (w_sp - w) + I int) + w x Jw.
-        "SIM_RATE_K_RP": ParamSpec(55.0, PARAM_REAL32, 0.0, 200.0),
+        "SIM_RATE_K_RP": ParamSpec(60.0, PARAM_REAL32, 0.0, 200.0),
         "SIM_RATE_K_Y": ParamSpec(20.0, PARAM_REAL32, 0.0, 200.0),
-        "SIM_RATE_I": ParamSpec(150.0, PARAM_REAL32, 0.0, 2000.0),
+        "SIM_RATE_I": ParamSpec(300.0, PARAM_REAL32, 0.0, 2000.0),
         "SIM_OF_STREAM_T": ParamSpec(1.0, PARAM_REAL32, 0.0, 10.0),
         # 0: PX4-style attitude loop; 1: the paper's attitude UDE onboard.
         "SIM_ATT_CTRL": ParamSpec(0, PARAM_INT32, 0, 1, (0, 1)),
@@ -218,16 +218,18 @@ class AttitudeControl:
         self.rate_max = (12.0, 12.0, 4.0)
         self.integral: Vec3 = ZERO3
         self.rate_sp: Vec3 = ZERO3
+        self._prev_ff: Vec3 | None = None
+
+    def reset(self) -> None:
+        self.integral = ZERO3
+        self.rate_sp = ZERO3
+        self._prev_ff = None
 
     def configure(self, p: dict[str, float]) -> None:
         self.yaw_w = _clamp(p["MC_YAW_WEIGHT"], 0.0, 1.0)
         self.k_att = (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])
         self.k_rate = (p["SIM_RATE_K_RP"], p["SIM_RATE_K_RP"], p["SIM_RATE_K_Y"])
         self.k_i = p["SIM_RATE_I"]
-
-    def reset(self) -> None:
-        self.integral = ZERO3
-        self.rate_sp = ZERO3
 
     def attitude_to_rates(self, q: Quat, qd: Quat) -> Vec3:
         e_z = qm.rotate(q, (0.0, 0.0, 1.0))
@@ -251,24 +253,38 @@ class AttitudeControl:
         ky = self.k_att[2] / self.yaw_w if self.yaw_w > 1e-4 else self.k_att[2]
         return (s * qe[1] * self.k_att[0], s * qe[2] * self.k_att[1], s * qe[3] * ky)
 
-    def rates_to_torque(self, dt_s: float, omega: Vec3, rate_sp: Vec3, integrate: bool) -> Vec3:
+    def rates_to_torque(self, dt_s: float, omega: Vec3, rate_sp: Vec3, integrate: bool,
+                        rate_ff: Vec3 = ZERO3) -> Vec3:
+        """Rate PI with feed-forward: the angular acceleration of the feed-forward rates
+        (finite difference between ticks, as the setpoint arrives at the control rate) is
+        applied through J, and the gyroscopic term w x Jw is compensated."""
+        prev = self._prev_ff
+        self._prev_ff = rate_ff
+        if prev is None or dt_s <= 0.0:
+            dff = ZERO3
+        else:
+            lim = 200.0
+            dff = tuple(_clamp((rate_ff[i] - prev[i]) / dt_s, -lim, lim) for i in range(3))
         rate_sp = tuple(_clamp(rate_sp[i], -self.rate_max[i], self.rate_max[i])
                         for i in range(3))
         self.rate_sp = rate_sp  # type: ignore[assignment]
         j = self.j
         e = (rate_sp[0] - omega[0], rate_sp[1] - omega[1], rate_sp[2] - omega[2])
-        ii = self.integral
-        if integrate:
-            lim = 2.0  # rad/s equivalent: bounds the integral's share of the torque
-            ii = tuple(_clamp(ii[i] + self.k_i * e[i] * dt_s, -lim * self.k_rate[i],
-                              lim * self.k_rate[i]) for i in range(3))  # type: ignore[assignment]
-            self.integral = ii
         jw = (j[0] * omega[0], j[1] * omega[1], j[2] * omega[2])
         gyro = cross(omega, jw)
+        ii = list(self.integral)
         out = []
         for i in range(3):
-            t = j[i] * (self.k_rate[i] * e[i] + ii[i]) + gyro[i]
-            out.append(_clamp(t, -self.torque_max[i], self.torque_max[i]))
+            t = j[i] * (self.k_rate[i] * e[i] + ii[i] + dff[i]) + gyro[i]
+            tc = _clamp(t, -self.torque_max[i], self.torque_max[i])
+            out.append(tc)
+            # Integrate only while unsaturated in the error's direction, and less at large
+            # errors (PX4's i_factor), so a big slew does not wind the integral up.
+            if integrate and (tc == t or (t > tc) != (e[i] > 0.0)):
+                f = max(0.0, 1.0 - (e[i] / 1.0) ** 2)
+                lim = 2.0 * self.k_rate[i]
+                ii[i] = _clamp(ii[i] + f * self.k_i * e[i] * dt_s, -lim, lim)
+        self.integral = (ii[0], ii[1], ii[2])
         return (out[0], out[1], out[2])
 
 
@@ -400,6 +416,7 @@ class Autopilot:
         self.target_rates: Vec3 = ZERO3
         self.target_thrust_norm = 0.0
         self._last_meas = None
+        self._held = False
         self.setpoints_accepted = 0
         self.setpoints_rejected = 0
 
@@ -422,8 +439,8 @@ class Autopilot:
 
     def _load_ude(self) -> bool:
         try:
-            from ude_offboard.control.attitude_ude import AttitudeUde  # noqa: PLC0415
-            from ude_offboard.control.params import AttitudeUdeParams  # noqa: PLC0415
+            from ude_offboard.control.attitude_ude import AttitudeUde
+            from ude_offboard.control.params import AttitudeUdeParams
         except ImportError:
             return False
         try:
@@ -431,7 +448,7 @@ class Autopilot:
         except TypeError:
             try:
                 self._ude = AttitudeUde(AttitudeUdeParams())
-            except Exception:  # noqa: BLE001
+            except Exception:
                 return False
         return True
 
@@ -583,7 +600,8 @@ class Autopilot:
         if target in ((MAIN_AUTO, SUB_MISSION), (MAIN_AUTO, SUB_READY)):
             self.events.add(SEV_CRITICAL, "Switching to mode denied: no valid mission")
             return TEMPORARILY_REJECTED
-        if target == OFFBOARD and self.armed and not self.landed and not self.offboard_stream_ok(t_s):
+        in_air = self.armed and not self.landed
+        if target == OFFBOARD and in_air and not self.offboard_stream_ok(t_s):
             self.events.add(SEV_CRITICAL, "Switching to Offboard is currently not available")
             return TEMPORARILY_REJECTED
         if target == TAKEOFF:
@@ -621,10 +639,20 @@ class Autopilot:
             self.pos.reset() if self.landed else None
 
     # ---- the control tick ----------------------------------------------------------------
-    def update(self, t_s: float, dt_s: float, meas, on_ground: bool) -> Output:
+    def start_in_air(self) -> None:
+        """A scenario that begins airborne: armed and holding, as if it had taken off."""
+        self.armed = True
+        self.landed = False
+        self.has_flown = True
+        self.intended = self.nav = LOITER
+
+    def update(self, t_s: float, dt_s: float, meas, on_ground: bool,
+               held: bool = False) -> Output:
         """One control period. `meas` has pos_ned_m, vel_ned_m_s, q_wxyz, omega_frd_rad_s;
-        `on_ground` is the land detector's input (ground contact)."""
+        `on_ground` is the land detector's input (ground contact); `held` (in the hand
+        before a toss) freezes the controllers' integrators."""
         self.t_s = t_s
+        self._held = held
         first = self._last_meas is None
         self._last_meas = meas
         if first:
@@ -683,7 +711,7 @@ class Autopilot:
     def _control(self, t_s: float, dt_s: float, meas) -> Output:
         q, w = meas.q_wxyz, meas.omega_frd_rad_s
         nav = self.nav
-        airborne_ctl = not self.landed
+        airborne_ctl = not self.landed and not self._held
         if nav == OFFBOARD:
             if self.sp_kind == "actuator":
                 c = self.sp_controls
@@ -707,7 +735,8 @@ class Autopilot:
             if self._ude is not None and self.params["SIM_ATT_CTRL"] == 1 \
                     and self.sp_kind == "attitude":
                 return Output(thrust_n, self._ude_torque(dt_s, q, w), False)
-            return Output(thrust_n, self.att.rates_to_torque(dt_s, w, rate_sp, airborne_ctl), False)
+            return Output(thrust_n, self.att.rates_to_torque(dt_s, w, rate_sp, airborne_ctl,
+                                                             self.sp_rates), False)
 
         # Autopilot modes: position control.
         vz_up = self.params["MPC_TKO_SPEED"]

@@ -28,6 +28,12 @@ The default coin sits on the right side: r_p = (0, 0.04, 0) m, giving 2.35e-3 N 
 torque in hover (9 % of the roll authority), Jxx and Jzz + m m_p / (m + m_p) r_p,y^2
 = +8.8e-6 kg m^2 (+15 % and +9 %), Jyy unchanged.
 
+Fan jet (optional, `jet_width_m` > 0): the paper's wind field is "time-varying and
+location-dependent". The mean wind then blows along an axis through `jet_axis_point_ned_m`
+(default the anemometer point (0, 0, -1) m) in the direction of `mean_ned_m_s`, with the
+speed falling off across the axis as exp(-d^2 / (2 width^2)), d the distance from the axis;
+gusts add on top everywhere.
+
 Injections (Case III: "input step disturbances with the magnitude of 0.002 N m are added to
 the roll and pitch directions at t = 20 s"): steps or ramps of force (NED, N, into d_xi) or
 torque (FRD, N m, into d_q), active for start_s <= t < end_s, reaching `value` after ramp_s.
@@ -70,9 +76,15 @@ class WindParams:
     gust_time_constant_s: float = 1.0
     drag_linear_n_s_m: float = DEFAULT_DRAG_LINEAR_N_S_M
     drag_quadratic_n_s2_m2: float = DEFAULT_DRAG_QUADRATIC_N_S2_M2
+    jet_width_m: float = 0.0  # 0: uniform field; > 0: a fan jet of this Gaussian half-width
+    jet_axis_point_ned_m: Vec3 = (0.0, 0.0, -1.0)  # the jet axis passes here along the mean
 
     def __post_init__(self) -> None:
         p = "wind."
+        object.__setattr__(self, "jet_width_m", check_nonnegative(p + "jet_width_m",
+                                                                  self.jet_width_m))
+        object.__setattr__(self, "jet_axis_point_ned_m",
+                           _finite_vec3(p + "jet_axis_point_ned_m", self.jet_axis_point_ned_m))
         object.__setattr__(self, "mean_ned_m_s", _finite_vec3(p + "mean_ned_m_s",
                                                               self.mean_ned_m_s))
         object.__setattr__(self, "gust_std_m_s", check_vec3(p + "gust_std_m_s",
@@ -81,6 +93,9 @@ class WindParams:
                            check_positive(p + "gust_time_constant_s", self.gust_time_constant_s))
         for key in ("drag_linear_n_s_m", "drag_quadratic_n_s2_m2"):
             object.__setattr__(self, key, check_nonnegative(p + key, getattr(self, key)))
+        if self.jet_width_m > 0.0 and not any(self.mean_ned_m_s):
+            raise ConfigError(p + "jet_width_m", "0 when mean_ned_m_s is zero (a jet needs a "
+                              "direction)", self.jet_width_m)
 
 
 def drag_force(w: WindParams, vel_ned_m_s: Vec3, wind_ned_m_s: Vec3) -> Vec3:
@@ -100,17 +115,23 @@ class Wind:
     def __init__(self, params: WindParams, rng: np.random.Generator) -> None:
         self.params = params
         self._rng = rng
-        self._c_lin = params.drag_linear_n_s_m
-        self._c_quad = params.drag_quadratic_n_s2_m2
+        self.drag_linear_n_s_m = params.drag_linear_n_s_m
+        self.drag_quadratic_n_s2_m2 = params.drag_quadratic_n_s2_m2
         self._mean = params.mean_ned_m_s
         self._std = params.gust_std_m_s
-        self._gusty = any(s > 0.0 for s in self._std)
+        self.gusty = any(s > 0.0 for s in self._std)
         self._noise: list[float] = []
         self._i = 0
         self._h = -1.0
         self._a = 1.0
         self._b = 0.0
-        if self._gusty:
+        self.jet = params.jet_width_m > 0.0
+        if self.jet:
+            m = self._mean
+            speed = math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
+            self._axis = (m[0] / speed, m[1] / speed, m[2] / speed)
+            self._k_jet = -0.5 / (params.jet_width_m * params.jet_width_m)
+        if self.gusty:
             n0, n1, n2 = self._normals()
             self.gust = (self._std[0] * n0, self._std[1] * n1, self._std[2] * n2)
         else:
@@ -130,9 +151,26 @@ class Wind:
         m, g = self._mean, self.gust
         self.velocity_ned_m_s: Vec3 = (m[0] + g[0], m[1] + g[1], m[2] + g[2])
 
+    def mean_at(self, x: float, y: float, z: float) -> Vec3:
+        """Mean wind at a point: uniform, or the jet's Gaussian profile across its axis."""
+        m = self._mean
+        if not self.jet:
+            return m
+        c, u = self.params.jet_axis_point_ned_m, self._axis
+        dx, dy, dz = x - c[0], y - c[1], z - c[2]
+        along = dx * u[0] + dy * u[1] + dz * u[2]
+        k = math.exp(self._k_jet * max(0.0, dx * dx + dy * dy + dz * dz - along * along))
+        return (k * m[0], k * m[1], k * m[2])
+
+    def at(self, x: float, y: float, z: float) -> Vec3:
+        """Wind velocity (NED) at a point now: mean_at + gusts; also sets velocity_ned_m_s."""
+        m, g = self.mean_at(x, y, z), self.gust
+        self.velocity_ned_m_s = (m[0] + g[0], m[1] + g[1], m[2] + g[2])
+        return self.velocity_ned_m_s
+
     def update(self, h: float) -> None:
         """Advance the gusts by h seconds."""
-        if not self._gusty:
+        if not self.gusty:
             return
         if h != self._h:
             self._h = h
@@ -147,7 +185,8 @@ class Wind:
         """Drag force (NED, N) at body velocity v in the current wind."""
         w = self.velocity_ned_m_s
         rx, ry, rz = vx - w[0], vy - w[1], vz - w[2]
-        k = self._c_lin + self._c_quad * math.sqrt(rx * rx + ry * ry + rz * rz)
+        k = (self.drag_linear_n_s_m
+             + self.drag_quadratic_n_s2_m2 * math.sqrt(rx * rx + ry * ry + rz * rz))
         return (-k * rx, -k * ry, -k * rz)
 
 

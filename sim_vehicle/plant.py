@@ -4,11 +4,16 @@ disturbances + sensors, advanced in fixed physics sub-steps.
 Per physics sub-step h (default 1 ms, `Scenario.physics_rate_hz`):
   1. the motor lags move the four rotor thrusts towards the (held) command;
   2. the allocation matrix gives the realised thrust F and torque tau (eqs 2, 4);
-  3. d_xi = drag on the air-relative velocity (wind and gusts advanced by h) + force
-     injections; d_q = torque injections + the thrust's torque about a payload-shifted CoM;
+  3. d_xi = drag on the air-relative velocity (wind and gusts advanced by h, the wind taken
+     at the body's position) + force injections; d_q = torque injections + the thrust's
+     torque about a payload-shifted CoM; both from the sub-step's starting state and held
+     over it (the drag time constant m / c_lin ~ 8 s is far longer than h);
   4. one RK4 step of (1)-(4) with ground contact (sim_vehicle.dynamics), unless held.
 A control period dt_s is split into n = dt_s / h sub-steps (rounded up to a whole number
 when dt_s is not a multiple of h; the sub-step is then dt_s / n so time stays exact).
+
+The state (`truth`, the sensors' position) is that of the centre of mass, which a payload
+moves off the geometric centre by r_c = m_p r_p / (m + m_p) (3.5 mm for the 6 g coin).
 
 Held (before `initial.release_time_s`): pose fixed in the hand, zero velocity and rate; at
 release the body gets the scenario's initial velocity and body rate. The accelerometer
@@ -81,6 +86,7 @@ class Plant:
         self.dist_torque_frd_nm: Vec3 = ZERO3  # last d_q (injections + CoM offset)
         self.physics_steps = 0
         s0 = self.body.flat
+        self.wind.at(s0[0], s0[1], s0[2])
         f0 = self.wind.force(s0[3], s0[4], s0[5])
         i0 = self.injections.force_ned_n(0.0)
         self._last_inputs = (self.thrust_n, f0[0] + i0[0], f0[1] + i0[1], f0[2] + i0[2])
@@ -170,22 +176,41 @@ class Plant:
         body = self.body
         motors = self.motors
         wind = self.wind
+        gusty = wind.gusty
+        jet = wind.jet
+        c_lin, c_quad = wind.drag_linear_n_s_m, wind.drag_quadratic_n_s2_m2
+        w = wind.velocity_ned_m_s
         inj = self.injections
-        mixer = self.mixer
-        a, k = mixer.a, mixer.k
+        a, k = self.mixer.a, self.mixer.k
         rc = self.mass.com_offset_frd_m
         rcx, rcy = rc[0], rc[1]
         has_inj = bool(inj.items)
+        lag = motors.alpha(h)
+        t1, t2, t3, t4 = motors.thrusts_n
+        c1, c2, c3, c4 = cmd
+        sqrt = math.sqrt
         thrust = 0.0
         fx = fy = fz = tx = ty = tz = dx = dy = 0.0
         ix = iy = iz = 0.0
         for i in range(n):
             t = t0 + i * h
-            t1, t2, t3, t4 = motors.update(h, cmd)
+            # Motor lag (exact first order for the held command), then B [T1..T4].
+            t1 += lag * (c1 - t1)
+            t2 += lag * (c2 - t2)
+            t3 += lag * (c3 - t3)
+            t4 += lag * (c4 - t4)
             thrust = t1 + t2 + t3 + t4
-            wind.update(h)
+            # d_xi: drag on the air-relative velocity.
             s = body.flat
-            fx, fy, fz = wind.force(s[3], s[4], s[5])
+            if gusty:
+                wind.update(h)
+                w = wind.velocity_ned_m_s
+            if jet:
+                w = wind.at(s[0], s[1], s[2])
+            rx, ry, rz = s[3] - w[0], s[4] - w[1], s[5] - w[2]
+            kd = -(c_lin + c_quad * sqrt(rx * rx + ry * ry + rz * rz))
+            fx, fy, fz = kd * rx, kd * ry, kd * rz
+            # The thrust's torque about a payload-shifted CoM: r_c x (0, 0, F).
             dx = rcy * thrust
             dy = -rcx * thrust
             if has_inj:
@@ -195,12 +220,14 @@ class Plant:
             tx = a * (-t1 + t2 + t3 - t4) + dx + ix
             ty = a * (t1 - t2 + t3 - t4) + dy + iy
             tz = k * (t1 + t2 - t3 - t4) + iz
+            body.t_s = t
             if self.held:
                 if t + 0.5 * h >= self._release_s:
                     self._release()
                     body.advance(h, thrust, fx, fy, fz, tx, ty, tz)
             else:
                 body.advance(h, thrust, fx, fy, fz, tx, ty, tz)
+        motors.thrusts_n = (t1, t2, t3, t4)
         self.physics_steps += n
         self._t_ns += round(dt_s * 1e9)
         self.thrust_n = thrust

@@ -27,6 +27,8 @@ TOML schema (every key optional; unknown keys are a ConfigError naming the key):
     gust_time_constant_s = 1.0
     drag_linear_n_s_m = 0.008
     drag_quadratic_n_s2_m2 = 0.006
+    jet_width_m = 0.0                 # > 0: a fan jet, speed exp(-d^2/(2 w^2)) off its axis
+    jet_axis_point_ned_m = [0.0, 0.0, -1.0]
 
     [payload]                         # sim_vehicle.disturbances.PayloadParams
     mass_kg = 0.0

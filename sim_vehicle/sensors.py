@@ -3,16 +3,18 @@
 The accelerometer measures the specific force in the body frame,
     a_B = q* (x) [0, dv/dt - g] (x) q,
 with dv/dt the total acceleration of eq (2) as the integrator computed it
-(`sim_vehicle.dynamics.acceleration_ned`), so a hover at F = m g reads exactly (0, 0, -g);
-free fall reads 0 (the toss recovery's launch detection, paper Section V.C Case I, waits
-for |a| < 3 m/s^2); at rest on the ground or held in the hand the ground/hand reaction is
-sensed: -g rotated into the body (|a| = g). The gyro reads omega (FRD) of eq (4).
+(`sim_vehicle.dynamics.acceleration_ned`), taken at the centre of mass (the lever arm of a
+payload-shifted CoM, 3.5 mm for the 6 g coin, is ignored). So a hover at F = m g reads
+exactly (0, 0, -g); free fall reads 0 (the toss recovery's launch detection, paper
+Section V.C Case I, waits for |a| < 3 m/s^2); at rest on the ground or held in the hand
+the ground's or hand's reaction is sensed: -g rotated into the body (|a| = g). The gyro
+reads omega (FRD) of eq (4).
 
 Optional, all off by default and seeded: white noise (per-axis standard deviation), a
 constant bias on the accelerometer and gyro, and a one-sample delay (the sample returned is
 the one taken one control period earlier, stamped with the current time: the data is late,
-the stamp does not show it). The attitude is passed through exact (it stands
-for the flight stack's estimate).
+the stamp does not show it). The attitude is passed through exact (it stands for the
+flight stack's estimate).
 """
 
 from __future__ import annotations

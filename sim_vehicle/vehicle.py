@@ -27,7 +27,8 @@ first, then collective thrust, then yaw.
 2. The collective thrust is shifted (down or, as airmode does, up) just enough for every
    rotor to fit -> `thrust` saturated.
 3. Yaw gets what headroom is left, clipped (sign kept) -> `yaw` saturated.
-Commands that fit are passed through unchanged, so `mix` and `unmix` round-trip exactly.
+Commands that fit are passed through unchanged, so `mix` and `unmix` round-trip exactly;
+only a command that cannot be realised goes through steps 1-3.
 
 Motors: a first-order lag per rotor, dT/dt = (T_cmd - T) / tau_m (tau_m =
 `motor_time_constant_s`), integrated exactly for a command held over a step.
@@ -78,6 +79,19 @@ class Mixer:
         self.t_min = vehicle.rotor_thrust_min_n
         self.t_max = vehicle.rotor_thrust_max_n
 
+    @property
+    def matrix(self) -> tuple[Rotors, Rotors, Rotors, Rotors]:
+        """The allocation matrix B: [F, tau1, tau2, tau3] = B [T1, T2, T3, T4]."""
+        a, k = self.a, self.k
+        return ((1.0, 1.0, 1.0, 1.0), (-a, a, a, -a), (a, -a, a, -a), (k, k, -k, -k))
+
+    @property
+    def inverse_matrix(self) -> tuple[Rotors, Rotors, Rotors, Rotors]:
+        """B^-1 = B^T diag(1/4, 1/(4 a^2), 1/(4 a^2), 1/(4 k^2))."""
+        b = self.matrix
+        d = (0.25, 0.25 / (self.a * self.a), 0.25 / (self.a * self.a), 0.25 / (self.k * self.k))
+        return tuple(tuple(b[j][i] * d[j] for j in range(4)) for i in range(4))  # type: ignore[return-value]
+
     def unmix(self, rotors: Rotors) -> tuple[float, Vec3]:
         """B [T1..T4] -> (thrust F, torque tau FRD)."""
         t1, t2, t3, t4 = rotors
@@ -91,7 +105,9 @@ class Mixer:
         r = 0.25 * torque_frd_nm[0] / self.a
         p = 0.25 * torque_frd_nm[1] / self.a
         y = 0.25 * torque_frd_nm[2] / self.k
-        return (c - r + p + y, c + r - p + y, c + r + p - y, c - r - p - y)
+        d1 = p - r
+        d2 = p + r
+        return (c + d1 + y, c - d1 + y, c + d2 - y, c - d2 - y)
 
     def mix(self, thrust_n: float, torque_frd_nm: Vec3) -> tuple[Rotors, Saturation]:
         """Rotor thrusts within [min, max] with the priority of the module docstring."""
@@ -106,6 +122,9 @@ class Mixer:
         # Roll/pitch parts per rotor: (-r + p, r - p, r + p, -r - p).
         d1 = p - r
         d2 = p + r
+        out = (c + d1 + y, c - d1 + y, c + d2 - y, c - d2 - y)
+        if min(out) >= lo and max(out) <= hi:
+            return out, NO_SATURATION  # realisable: exact
         half = max(abs(d1), abs(d2))  # the roll/pitch spread is 2 * half
         sat_rp = 2.0 * half > span
         if sat_rp:
@@ -152,11 +171,15 @@ class Motors:
         self._h = -1.0
         self._alpha = 1.0
 
-    def update(self, h: float, cmd: Rotors) -> Rotors:
+    def alpha(self, h: float) -> float:
+        """Fraction of the remaining step a rotor covers in h: 1 - exp(-h / tau_m)."""
         if h != self._h:
             self._h = h
             self._alpha = 1.0 if self.tau_s <= 0.0 else 1.0 - math.exp(-h / self.tau_s)
-        a = self._alpha
+        return self._alpha
+
+    def update(self, h: float, cmd: Rotors) -> Rotors:
+        a = self.alpha(h)
         t1, t2, t3, t4 = self.thrusts_n
         c1, c2, c3, c4 = cmd
         self.thrusts_n = (t1 + a * (c1 - t1), t2 + a * (c2 - t2), t3 + a * (c3 - t3),

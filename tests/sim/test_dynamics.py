@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -128,7 +129,7 @@ def test_rk4_converges_at_fourth_order_on_a_known_solution() -> None:
     for dt in (0.01, 0.005, 0.0025):
         s = _run(p, RigidBodyState(omega_frd_rad_s=(w0, 0.0, w3)), Inputs(), dt, 1.0)
         errs.append(norm(sub(s.omega_frd_rad_s, exact)))
-    for a, b in zip(errs, errs[1:], strict=False):
+    for a, b in itertools.pairwise(errs):
         assert 12.0 < a / b < 20.0, errs
 
 
@@ -151,7 +152,8 @@ def test_rk4_full_state_converges_at_fourth_order() -> None:
 
 
 def test_quaternion_stays_unit_under_fast_spin() -> None:
-    s = RigidBodyState(q_wxyz=qm.from_euler_zyx(1.0, 0.2, -0.5), omega_frd_rad_s=(30.0, -20.0, 10.0))
+    s = RigidBodyState(q_wxyz=qm.from_euler_zyx(1.0, 0.2, -0.5),
+                       omega_frd_rad_s=(30.0, -20.0, 10.0))
     s = _run(P, s, Inputs(), 1e-3, 2.0)
     assert qm.qnorm(s.q_wxyz) == pytest.approx(1.0, abs=1e-14)
 

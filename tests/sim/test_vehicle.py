@@ -43,6 +43,20 @@ def test_max_torques_match_wire_normalization() -> None:
     assert MIX.unmix((t, t, t, t))[0] == pytest.approx(V.thrust_max_n)
 
 
+def test_allocation_matrix_and_inverse() -> None:
+    b, bi = MIX.matrix, MIX.inverse_matrix
+    for i in range(4):
+        for j in range(4):
+            assert sum(b[i][m] * bi[m][j] for m in range(4)) == pytest.approx(float(i == j))
+    rotors = (0.1, 0.2, 0.05, 0.15)
+    f, tau = MIX.unmix(rotors)
+    assert [sum(b[i][j] * rotors[j] for j in range(4)) for i in range(4)] == pytest.approx(
+        [f, *tau])
+    w = (0.6, 1e-3, -2e-3, 5e-4)
+    assert [sum(bi[i][j] * w[j] for j in range(4)) for i in range(4)] == pytest.approx(
+        list(MIX.mix_unlimited(w[0], w[1:])))
+
+
 def test_mixer_round_trips() -> None:
     rng = random.Random(3)
     for _ in range(500):

@@ -7,8 +7,14 @@
 With (I - G)^-1 = 1 + 1/(T s) and (I - G)^-1 G s = 1/T, eq (31) per body axis is
     tau = omega x J omega + J d(omega_m) - J w_q - (J / T_q) integral(w_q) - (J / T_q) z2.
 Comparing with (28), the UDE's estimate (30) of the lumped term u_d = J^-1 d_q + d(alpha) is
-    u_d_hat = (integral(w_q) + z2) / T_q,
-reported as d_q_hat = J u_d_hat (N m): at rest (d(alpha) = 0) it is the estimate of d_q.
+    u_d_hat = (integral(w_q) + z2) / T_q.
+The reported torque-disturbance estimate is (30) literally, without its d(alpha) part:
+u_d - d(alpha) = J^-1 d_q = d(omega) + J^-1 (omega x J omega) - J^-1 tau by (4), so
+    T_q d(d_q_hat)/dt + d_q_hat = J d(omega) + omega x J omega - tau,
+with d(omega) the rate difference over the step and tau the torque applied during it. A
+constant d_q is estimated with time constant T_q, also while the attitude error of its
+transient still decays (diagnostic only: the control law is (31) as above; at 200 Hz with
+T_q = 1/60 s the discrete closed form and the continuous filter differ by dt/T_q = 30 %).
 
 q_e and -q_e give the same torque: z1 and q_e0 flip together, so alpha, z2 and w_q do not
 change (the virtual control (20) is what removes the unwinding).
@@ -37,8 +43,11 @@ class AttitudeUde:
 
     def reset(self) -> None:
         self.integral: list[float] = [0.0, 0.0, 0.0]  # integral(w_q), rad/s
+        self._est: list[float] = [0.0, 0.0, 0.0]  # d_q_hat per axis (filter of (30))
+        self._omega_prev: Vec3 | None = None
         self.q_e: Quat = qm.IDENTITY
         self.d_q_hat: Vec3 = ZERO3
+        self.u_d_hat: Vec3 = ZERO3  # the lumped estimate (30) the law acts on, rad/s^2
         self.torque_raw: Vec3 = ZERO3
         self.torque: Vec3 = ZERO3
         self.saturated: tuple[bool, bool, bool] = (False, False, False)
@@ -62,6 +71,18 @@ class AttitudeUde:
         d_hat = [0.0, 0.0, 0.0]
         sat = [False, False, False]
         w_q = [0.0, 0.0, 0.0]
+        est, w0 = self._est, self._omega_prev
+        if w0 is not None:
+            # torque balance of (4) over the last step, gyroscopic term at the mid rate
+            wm = (0.5 * (w0[0] + omega[0]), 0.5 * (w0[1] + omega[1]), 0.5 * (w0[2] + omega[2]))
+            jm = (j[0] * wm[0], j[1] * wm[1], j[2] * wm[2])
+            gm = (wm[1] * jm[2] - wm[2] * jm[1], wm[2] * jm[0] - wm[0] * jm[2],
+                  wm[0] * jm[1] - wm[1] * jm[0])
+            tp = self.torque
+            for i in range(3):
+                k = dt_s * inv_t[i]
+                bal = j[i] * (omega[i] - w0[i]) / dt_s + gm[i] - tp[i]
+                est[i] = (est[i] + k * bal) / (1.0 + k)
         for i in range(3):
             z1 = q_e[i + 1]
             alpha = 2.0 * c1[i] * qe0 * z1  # (20)
@@ -75,13 +96,14 @@ class AttitudeUde:
             elif t < -tau_max[i]:
                 t, sat[i] = -tau_max[i], True
             tau[i] = t
-            d_hat[i] = j[i] * s
             w_q[i] = wq
         for i in range(3):
             if not sat[i]:
                 integral[i] += w_q[i] * dt_s
         self.q_e = q_e
-        self.d_q_hat = (d_hat[0], d_hat[1], d_hat[2])
+        self._omega_prev = omega
+        self.d_q_hat = (est[0], est[1], est[2])
+        self.u_d_hat = (d_hat[0], d_hat[1], d_hat[2])
         self.torque_raw = (tau_raw[0], tau_raw[1], tau_raw[2])
         self.torque = (tau[0], tau[1], tau[2])
         self.saturated = (sat[0], sat[1], sat[2])

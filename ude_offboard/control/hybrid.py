@@ -46,7 +46,9 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
    driving the error toward the equilibrium it is already headed to; both are the same
    attitude); `energy_gate = false` gives Mayhew's plain hysteresis h q_e0 < -delta.
    J^U is a weighting of the paper's values, not the vehicle's inertia (the Mambo's J is
-   about 100 times smaller): with it the gate closes above about 1 rad/s of rate error.
+   about 100 times smaller): with it the gate closes above about 1 rad/s of roll/pitch rate
+   error, and for a yaw-dominated attitude error (J^U_33 = 0.02 > the threshold) it stays
+   closed until |q_e0| > 0.32, a wider band than delta on that axis.
    h starts (reset) undefined and is set to sgn(q_e0) (+1 at 0) at the first update, so a
    start far from the reference never unwinds.
 7. Units for the Mambo (m = 0.063 kg, J = diag(5.8e-5, 7.2e-5, 1.0e-4) kg m^2, torque

@@ -114,7 +114,7 @@ class PositionUdeParams:
 
     k1: Vec3 = (1.0, 1.0, 1.0)  # 1/s^2, K1 of eq (9)
     k2: Vec3 = (2.0, 2.0, 2.0)  # 1/s, K2 of eq (9)
-    t_xi_s: Vec3 = (0.1, 0.1, 0.05)  # s, filter time constants T_xi of G_fxi
+    t_xi_s: Vec3 = (1.0 / 15.0, 1.0 / 15.0, 1.0 / 20.0)  # s, filter time constants T_xi
     tilt_max_deg: float = 60.0  # limit on the angle between r_F and up, (0, 90)
     thrust_min_n: float = 0.05  # > 0 keeps r_F away from +b3, the singularity of (13)
     thrust_max_n: float = 1.2  # <= vehicle.thrust_max_n
@@ -138,8 +138,8 @@ class PositionUdeParams:
 class ReferenceModelParams:
     """`reference_model`: A_m1 (1/s^2) and A_m2 (1/s) of eq (14), per body axis."""
 
-    a_m1: Vec3 = (400.0, 400.0, 25.0)
-    a_m2: Vec3 = (40.0, 40.0, 10.0)
+    a_m1: Vec3 = (2025.0, 2025.0, 25.0)
+    a_m2: Vec3 = (90.0, 90.0, 10.0)
 
     def __post_init__(self) -> None:
         for key in ("a_m1", "a_m2"):

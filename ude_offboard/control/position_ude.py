@@ -5,10 +5,17 @@ and (I - G)^-1 G s = 1/T, so (12) per axis is
     w    = K1 xi_e + K2 v_e
     u_xi = dv_r + w + (1/T) integral(w) + (1/T) v_e
     F_xi = m (g - u_xi)                                          (from (7))
-The UDE's estimate of eq (11) follows from comparing (12) with (10), u_xi = dv_r + w - d_hat/m:
-    d_xi_hat = -(m / T) (integral(w) + v_e)
-(it obeys T d(d_hat)/dt + d_hat = m (dv - u_xi), the filtered disturbance, so a constant d_xi is
-estimated with time constant T). Nominal closed loop per axis: (s + 1/T)(s^2 + K2 s + K1).
+Comparing (12) with (10), u_xi = dv_r + w - d_hat/m, the estimate the law acts on is
+    d_hat / m = -(1/T) (integral(w) + v_e),
+which obeys T d(d_hat)/dt + d_hat = m (dv - u_xi): eq (11) with u_xi the COMMANDED virtual
+control. In the cascade the attitude lags its command, so that quantity also carries the
+difference between commanded and achieved acceleration. The reported `d_xi_hat` is eq (11)
+literally, with F_xi = q (x) [0, F] (x) q* the force of eq (6) at the measured attitude:
+    T d(d_xi_hat / m)/dt + d_xi_hat / m = dv - (g - F_xi / m),
+with dv the velocity difference over the step (the filter smooths it). It equals the law's
+estimate when the attitude is on its command, and estimates a constant d_xi with time constant
+T in the closed loop (diagnostic only: the law is (12) as above).
+Nominal closed loop per axis: (s + 1/T)(s^2 + K2 s + K1).
 
 Axis modes (Reference.axis_modes): "pos" as above; "vel" drops the position error (xi_e = 0);
 "off" gives u_xi = dv_r (the reference feed-forward, i.e. F = m g in hover) and clears the axis.
@@ -23,8 +30,10 @@ of thrust_vectoring.limit_force, applied here before the command leaves).
 from __future__ import annotations
 
 import math
+from math import sqrt
 
 from ude_offboard.control.params import PositionUdeParams, VehicleParams
+from ude_offboard.control.quaternion import rotate
 from ude_offboard.control.thrust_vectoring import limit_force
 from ude_offboard.control.types import Measurement, Reference
 from ude_offboard.control.vec import ZERO3, Vec3
@@ -49,10 +58,14 @@ class PositionUde:
         self.pos_err: Vec3 = ZERO3
         self.vel_err: Vec3 = ZERO3
         self.d_xi_hat: Vec3 = ZERO3
+        self.d_xi_law: Vec3 = ZERO3
         self.f_xi_raw: Vec3 = (0.0, 0.0, self._m * self._g)
         self.f_xi: Vec3 = self.f_xi_raw
         self.tilt_limited = False
         self.thrust_limited = False
+        self._est: list[float] = [0.0, 0.0, 0.0]  # d_xi_hat / m per axis (eq (11) filter)
+        self._q_prev: tuple[float, float, float, float] | None = None
+        self._thrust_prev = 0.0
 
     def disable(self, f_xi_applied: Vec3 | None = None) -> None:
         """All axes off (attitude-only flight): the next enable initializes afresh.
@@ -61,6 +74,7 @@ class PositionUde:
         "bumpless" enable continues from."""
         self.enabled = [False, False, False]
         self.integral = [0.0, 0.0, 0.0]
+        self._q_prev = None
         if f_xi_applied is not None:
             m, g = self._m, self._g
             f = f_xi_applied
@@ -76,7 +90,9 @@ class PositionUde:
         u = [0.0, 0.0, 0.0]
         w = [0.0, 0.0, 0.0]
         d_hat = [0.0, 0.0, 0.0]
+        d_law = [0.0, 0.0, 0.0]  # the estimate (12) acts on
         integral = self.integral
+        fresh = [False, False, False]
         for i in range(3):
             mode = ref.axis_modes[i]
             if mode == "off":
@@ -89,12 +105,32 @@ class PositionUde:
             ve = vel_err[i]
             wi = k1[i] * xe + k2[i] * ve
             if not self.enabled[i]:
-                self.enabled[i] = True
+                self.enabled[i] = fresh[i] = True
                 integral[i] = self._initial_integral(i, wi, ve, ar[i])
             s = integral[i] + ve
             u[i] = ar[i] + wi + inv_t * s  # (12)
             w[i] = wi
-            d_hat[i] = -m * inv_t * s
+            d_hat[i] = d_law[i] = -m * inv_t * s
+        # Eq (11) with the force of eq (6) over the last step (previous thrust, the attitude at
+        # both ends of the step).
+        q = meas.q_wxyz
+        if self._q_prev is not None:
+            fa = rotate(self._q_prev, (0.0, 0.0, self._thrust_prev))
+            fb = rotate(q, (0.0, 0.0, self._thrust_prev))
+            u_act = (-0.5 * (fa[0] + fb[0]) / m, -0.5 * (fa[1] + fb[1]) / m,
+                     g - 0.5 * (fa[2] + fb[2]) / m)
+        est = self._est
+        for i in range(3):
+            if ref.axis_modes[i] == "off":
+                continue
+            if fresh[i] or self._q_prev is None:
+                est[i] = d_hat[i] / m  # start from the law's estimate
+            else:
+                # backward Euler of the filter; dv over the step = the velocity difference
+                k = dt_s * self._inv_t[i]
+                dv = (v[i] - self._v_prev[i]) / dt_s
+                est[i] = (est[i] + k * (dv - u_act[i])) / (1.0 + k)
+            d_hat[i] = m * est[i]
         f_raw = (-m * u[0], -m * u[1], m * (g - u[2]))  # F_xi = m (g - u_xi)
         f, tilt_lim, thrust_lim = limit_force(
             f_raw, self.params.thrust_min_n, self.params.thrust_max_n, self._tan_tilt)
@@ -102,8 +138,11 @@ class PositionUde:
             if self.enabled[i] and not thrust_lim and not (tilt_lim and i < 2):
                 integral[i] += w[i] * dt_s
         self.u_prev = u
+        self._q_prev, self._v_prev = q, v
+        self._thrust_prev = sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         self.pos_err, self.vel_err = pos_err, vel_err
         self.d_xi_hat = (d_hat[0], d_hat[1], d_hat[2])
+        self.d_xi_law = (d_law[0], d_law[1], d_law[2])
         self.f_xi_raw, self.f_xi = f_raw, f
         self.tilt_limited, self.thrust_limited = tilt_lim, thrust_lim
         return f

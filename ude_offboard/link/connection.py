@@ -6,11 +6,11 @@ Connection strings (the mavutil forms):
 
 | string | meaning |
 |---|---|
-| `udpin:HOST:PORT` | listen on HOST:PORT; replies go to whoever sent last (PX4 SITL sends to 14540) |
+| `udpin:HOST:PORT` | listen on HOST:PORT, reply to the senders (PX4 SITL sends to 14540) |
 | `udpout:HOST:PORT` | send to HOST:PORT from an ephemeral port; replies come back to it |
 | `udp:HOST:PORT` | mavutil's legacy form, the same as `udpin:` |
 | `tcp:HOST:PORT` / `tcpin:HOST:PORT` | TCP client / TCP server |
-| `/dev/ttyACM0`, `/dev/ttyACM0,57600`, `serial:/dev/ttyACM0:57600`, `COM3` | serial (needs pyserial) |
+| `/dev/ttyACM0[,BAUD]`, `serial:/dev/ttyACM0:BAUD`, `COM3` | serial (needs pyserial) |
 
 Identity: the companion uses the vehicle's system id (1 by default, as MAVSDK's companion
 does; MAVLink groups the components of one vehicle under one system id) and component id 191,
@@ -30,15 +30,16 @@ from typing import Any
 # be present before any connection is made.
 os.environ["MAVLINK20"] = "1"
 
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ude_offboard.errors import LinkError  # noqa: E402
+from ude_offboard.errors import LinkError
 
 DIALECT = "ardupilotmega"
 DEFAULT_SOURCE_SYSTEM = 1
 COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 DEFAULT_BAUD = 57600
+_READ_SIZE = 4096
 
 FrameHook = Callable[[str, int, bytes, Any], None]
 """hook(direction "rx"|"tx", log_time_ns (UNIX ns), exact frame bytes, pymavlink message)."""
@@ -73,6 +74,11 @@ def _parse_baud(url: str, text: str) -> int:
     return int(text)
 
 
+def _is_ipv4(host: str) -> bool:
+    parts = host.split(".")
+    return len(parts) == 4 and all(p.isdigit() and int(p) <= 255 for p in parts)
+
+
 def parse_connection(url: str) -> ConnectionSpec:
     """Validate a mavutil connection string; LinkError says what was expected and found."""
     if not isinstance(url, str) or not url.strip():
@@ -104,8 +110,9 @@ def parse_connection(url: str) -> ConnectionSpec:
         raise _bad(url, f"unknown connection type {kind!r}" if sep else "no type prefix")
     host, sep, port_s = rest.rpartition(":")
     if not sep:
-        raise _bad(url, "missing ':PORT'")
-    if not host or not _HOST_RE.match(host):
+        raise _bad(url, f"{kind}: needs HOST:PORT")
+    if not host or not _HOST_RE.match(host) or (
+            re.fullmatch(r"[\d.]+", host) and not _is_ipv4(host)):
         raise _bad(url, f"host {host!r} is not a hostname or IPv4 address")
     if not port_s.isdigit() or int(port_s) > 65535:
         raise _bad(url, f"port {port_s!r} is not an integer 0..65535")
@@ -209,19 +216,26 @@ class Link:
                                  if allow_unsigned else None)
 
     def _drain(self, out: list[Any]) -> None:
+        # The connection's own recv (it also learns udpin peers) and the dialect's parser;
+        # mavutil's recv_msg would add per-message bookkeeping this loop does not use.
         conn = self._conn
+        mav = conn.mav
         hook = self.hook
         for _ in range(self._max_drain):
-            msg = conn.recv_msg()
-            if msg is None:
-                return
-            if msg.get_type() == "BAD_DATA":
-                self._bad += 1
+            data = conn.recv(_READ_SIZE)
+            msgs = mav.parse_buffer(data if data else b"")
+            if msgs is None:
+                if not data:
+                    return
                 continue
-            self._rx += 1
-            if hook is not None:
-                hook("rx", self._clock_ns(), bytes(msg.get_msgbuf()), msg)
-            out.append(msg)
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    self._bad += 1
+                    continue
+                self._rx += 1
+                if hook is not None:
+                    hook("rx", self._clock_ns(), bytes(msg.get_msgbuf()), msg)
+                out.append(msg)
 
     def recv(self, timeout_s: float = 0.0) -> list[Any]:
         """Frames received so far, waiting up to `timeout_s` for the first one."""

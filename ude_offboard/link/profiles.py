@@ -2,15 +2,19 @@
 
 | | `px4` | `ardupilot` (Copter) |
 |---|---|---|
-| autopilot in HEARTBEAT | MAV_AUTOPILOT_PX4 (12) | MAV_AUTOPILOT_ARDUPILOTMEGA (3) |
+| HEARTBEAT autopilot | MAV_AUTOPILOT_PX4 (12) | MAV_AUTOPILOT_ARDUPILOTMEGA (3) |
 | custom_mode | main << 16 \\| sub << 24 | the mode number |
 | offboard mode | OFFBOARD, main 6 | GUIDED_NOGPS, 20 |
 | mode request | DO_SET_MODE(1, 6, 0) | DO_SET_MODE(1, 20) |
-| default arming order | mode, then arm (PX4 arms in OFFBOARD once setpoints stream) | mode, then arm |
-| SET_ATTITUDE_TARGET thrust | normalized 0..1 collective thrust | thrust 0..1 only with GUID_OPTIONS bit 3 (value 8) set, else it is read as a climb rate |
-| SET_ACTUATOR_CONTROL_TARGET | PX4 <= 1.13 and sim_vehicle (PX4 >= 1.14 ignores it) | not supported |
-| setpoint loss | leaves OFFBOARD after COM_OF_LOSS_T (1 s) into the failsafe | after GUID_TIMEOUT (3 s): levels, holds climb rate 0 |
+| arming order (default) | mode, then arm (1) | mode, then arm |
+| SET_ATTITUDE_TARGET thrust | normalized 0..1 | 0..1 with GUID_OPTIONS bit 3 (2) |
+| SET_ACTUATOR_CONTROL_TARGET | PX4 <= 1.13, sim_vehicle (3) | not supported |
+| setpoint loss | COM_OF_LOSS_T (1 s), failsafe | GUID_TIMEOUT (3 s): level, hold climb 0 |
 | clean stop | MAV_CMD_NAV_LAND -> AUTO.LAND | MAV_CMD_NAV_LAND -> LAND (9) |
+
+(1) PX4 accepts OFFBOARD while disarmed and arms in it once setpoints stream.
+(2) Without the bit ArduPilot reads `thrust` as a climb rate (0.5 = hold).
+(3) PX4 >= 1.14 ignores the message entirely.
 
 Wire normalization (codec.py applies it): thrust_wire = thrust_n / vehicle.thrust_max_n in 0..1,
 torque_wire = torque / vehicle.torque_max_nm per axis in -1..1 (DESIGN.md §1).

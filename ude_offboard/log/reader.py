@@ -20,14 +20,13 @@ import importlib
 import json
 import os
 import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import IO, Any
 
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema, Statistics
-from mcap.stream_reader import CRCValidationError, StreamReader
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 from ude_offboard.errors import LogError
 from ude_offboard.log.schemas import decode_json
@@ -76,6 +75,15 @@ class LogMessage:
                 ) from e
         return self._value
 
+    @property
+    def direction(self) -> str | None:
+        """ "rx" or "tx" for the MAVLink topics, else None."""
+        parts = self.topic.split("/")  # "", "mavlink", "raw", "rx" | "", "mavlink", "rx", NAME
+        if len(parts) != 4 or parts[1] != "mavlink":
+            return None
+        d = parts[3] if parts[2] == "raw" else parts[2]
+        return d if d in ("rx", "tx") else None
+
     def __repr__(self) -> str:
         return (
             f"LogMessage({self.topic!r}, log_time_ns={self.log_time_ns}, "
@@ -105,7 +113,9 @@ class FlightLogContents:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     channels: dict[str, ChannelInfo] = field(default_factory=dict)
     by_topic: dict[str, list[LogMessage]] = field(default_factory=dict)
-    truncated: bool = False  # True when the file did not end with a footer and the magic
+    # True when anything may be missing: no footer + closing magic, or a damaged chunk skipped
+    truncated: bool = False
+    damaged_chunks: int = 0  # chunks skipped because their CRC or compression was bad
     recovered_messages: int = 0
     expected_messages: int | None = None  # from the Statistics record, if it was reached
     bytes_total: int = 0
@@ -130,10 +140,13 @@ class FlightLogContents:
         return self.messages(RAW_TOPIC[direction])
 
     def mavlink(
-        self, directions: Iterable[Direction] = ("rx", "tx"), dialect: str | None = None
-    ) -> Iterator[tuple[Direction, LogMessage, Any]]:
-        """(direction, raw LogMessage, pymavlink message) decoded from the raw frames, merged
-        in log-time order (rx first at equal times). Frames that do not decode are skipped."""
+        self,
+        directions: Direction | Iterable[Direction] = ("rx", "tx"),
+        dialect: str | None = None,
+    ) -> Iterator[tuple[LogMessage, Any]]:
+        """(raw LogMessage, pymavlink message) for every frame that decodes, from the exact
+        raw bytes, in log-time order (rx first at equal times; ``LogMessage.direction`` tells
+        which). ``directions``: "rx", "tx" or both."""
         name = dialect or self.metadata.get(TOOL_METADATA, {}).get(
             "mavlink_dialect", "ardupilotmega"
         )
@@ -142,18 +155,17 @@ class FlightLogContents:
         except ImportError as e:
             raise LogError(f"dialect: expected a pymavlink v2 dialect, found {name!r}") from e
         mav = module.MAVLink(None)
-
-        def tagged(d: Direction) -> Iterator[tuple[int, Direction, LogMessage]]:
-            for m in self.frames(d):
-                yield m.log_time_ns, d, m
-
-        streams = [tagged(d) for d in directions]
-        for _, d, m in heapq.merge(*streams, key=lambda item: item[0]):
+        wanted = (directions,) if isinstance(directions, str) else tuple(directions)
+        for d in wanted:
+            if d not in RAW_TOPIC:
+                raise LogError(f"direction: expected 'rx' or 'tx', found {d!r}")
+        streams = [self.frames(d) for d in wanted]
+        for m in heapq.merge(*streams, key=lambda item: item.log_time_ns):
             try:
                 msg = mav.decode(bytearray(m.data))
             except Exception:  # malformed or unknown frame: only its raw bytes are usable
                 continue
-            yield d, m, msg
+            yield m, msg
 
     def decoded(self, direction: Direction, name: str) -> list[LogMessage]:
         """Decoded JSON messages of one MAVLink type, e.g. decoded("rx", "ATTITUDE_QUATERNION")."""
@@ -166,12 +178,14 @@ class FlightLogContents:
         return [m.value for m in self.messages(EVENTS_TOPIC)]
 
     def metadata_json(self, name: str) -> Any:
-        """The JSON document of a metadata record written as json_metadata."""
+        """The JSON document of a metadata record written as json_metadata; None if the log
+        has no record of that name (LogError if it has one that is not JSON)."""
         record = self.metadata.get(name)
-        if record is None or "json" not in record:
+        if record is None:
+            return None
+        if "json" not in record:
             raise LogError(
-                f"metadata {name!r}: expected a JSON metadata record, found "
-                f"{'none' if record is None else sorted(record)}"
+                f"metadata {name!r}: expected a JSON metadata record, found keys {sorted(record)}"
             )
         try:
             return json.loads(record["json"])
@@ -182,9 +196,7 @@ class FlightLogContents:
         """One line: complete or truncated, and how much was recovered."""
         if not self.truncated:
             return f"{self.path}: complete, {self.recovered_messages} messages"
-        expected = (
-            f" of {self.expected_messages}" if self.expected_messages is not None else ""
-        )
+        expected = f" of {self.expected_messages}" if self.expected_messages is not None else ""
         return (
             f"{self.path}: truncated or incomplete ({self.error or 'no footer'}); recovered "
             f"{self.recovered_messages}{expected} messages from the first "
@@ -231,9 +243,7 @@ def read_log(path: str | os.PathLike[str]) -> FlightLogContents:
                     f"{p}: expected an MCAP file, found only {len(head)} bytes of its magic "
                     "(file cut before any record)"
                 )
-            raise LogError(
-                f"{p}: expected an MCAP file (magic {MCAP_MAGIC!r}), found {head[:8]!r}"
-            )
+            raise LogError(f"{p}: expected an MCAP file (magic {MCAP_MAGIC!r}), found {head[:8]!r}")
         contents = FlightLogContents(path=p, bytes_total=size)
         _read_records(f, contents)
     return contents
@@ -243,64 +253,82 @@ def _read_records(f: IO[bytes], out: FlightLogContents) -> None:
     strict = _StrictReader(f)
     reader = StreamReader(
         strict,  # type: ignore[arg-type]
-        validate_crcs=True,
+        emit_chunks=True,
         record_size_limit=max(out.bytes_total, 1),
     )
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
     footer_seen = False
+
+    def take(record: object) -> None:
+        nonlocal footer_seen
+        if isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                return  # a message before its channel: not written by this project
+            topic_list = out.by_topic.get(channel.topic)
+            if topic_list is None:
+                topic_list = out.by_topic[channel.topic] = []
+            topic_list.append(
+                LogMessage(
+                    channel.topic,
+                    record.log_time,
+                    record.publish_time,
+                    record.sequence,
+                    record.data,
+                    channel.message_encoding == "json",
+                )
+            )
+            out.recovered_messages += 1
+        elif isinstance(record, Channel):
+            if record.id not in channels:
+                channels[record.id] = record
+                _add_channel_info(out, record, schemas.get(record.schema_id))
+        elif isinstance(record, Schema):
+            schemas.setdefault(record.id, record)
+        elif isinstance(record, Metadata):
+            out.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Statistics):
+            out.expected_messages = record.message_count
+        elif isinstance(record, Header):
+            out.profile, out.library = record.profile, record.library
+        elif isinstance(record, Footer):
+            footer_seen = True
+
     try:
         for record in reader.records:
-            if isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is None:
-                    continue  # a message before its channel: not written by this project
-                topic_list = out.by_topic.get(channel.topic)
-                if topic_list is None:
-                    topic_list = out.by_topic[channel.topic] = []
-                topic_list.append(
-                    LogMessage(
-                        channel.topic,
-                        record.log_time,
-                        record.publish_time,
-                        record.sequence,
-                        record.data,
-                        channel.message_encoding == "json",
-                    )
-                )
-                out.recovered_messages += 1
-            elif isinstance(record, Channel):
-                if record.id not in channels:
-                    channels[record.id] = record
-                    _add_channel_info(out, record, schemas.get(record.schema_id))
-            elif isinstance(record, Schema):
-                schemas.setdefault(record.id, record)
-            elif isinstance(record, Metadata):
-                out.metadata[record.name] = dict(record.metadata)
-            elif isinstance(record, Statistics):
-                out.expected_messages = record.message_count
-            elif isinstance(record, Header):
-                out.profile, out.library = record.profile, record.library
-            elif isinstance(record, Footer):
-                footer_seen = True
+            if isinstance(record, Chunk):
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception as e:  # CRC, zstd/lz4 or framing error inside one chunk
+                    out.damaged_chunks += 1
+                    _note(out, f"damaged chunk skipped ({type(e).__name__}: {e})")
+                    continue
+                for item in inner:
+                    take(item)
+            else:
+                take(record)
             out.bytes_recovered = strict.pos
     except EndOfFile:
-        out.error = (
+        _note(
+            out,
             "file ends inside the closing magic"
             if footer_seen
-            else f"file ends before the footer (at byte {out.bytes_total})"
+            else f"file ends before the footer (at byte {out.bytes_total})",
         )
     except InvalidMagic:
-        out.error = "bad closing magic"
-    except (McapError, CRCValidationError, zlib.error, struct.error, UnicodeDecodeError) as e:
-        out.error = f"damaged record: {e}"
-    except Exception as e:  # zstd/lz4 errors have no common base; stop and report
-        out.error = f"damaged record: {type(e).__name__}: {e}"
-    else:
-        out.bytes_recovered = strict.pos
-    out.truncated = out.error is not None or not footer_seen
+        _note(out, "bad closing magic")
+    except (McapError, struct.error, UnicodeDecodeError) as e:
+        _note(out, f"damaged record: {e}")
+    except Exception as e:  # anything else a damaged file can raise: stop and report
+        _note(out, f"damaged record: {type(e).__name__}: {e}")
+    out.truncated = not footer_seen or out.damaged_chunks > 0 or out.error is not None
     if out.truncated and out.error is None:
         out.error = "no footer"
+
+
+def _note(out: FlightLogContents, text: str) -> None:
+    out.error = text if out.error is None else f"{out.error}; {text}"
 
 
 def _add_channel_info(out: FlightLogContents, channel: Channel, schema: Schema | None) -> None:

@@ -79,9 +79,10 @@ def mavlink_json_schema(msg_class: type) -> dict[str, Any]:
     names: list[str] = list(msg_class.fieldnames)
     units: dict[str, str] = getattr(msg_class, "fieldunits_by_name", {}) or {}
     enums: dict[str, str] = getattr(msg_class, "fieldenums_by_name", {}) or {}
-    for name, ctype, length in zip(
-        names, msg_class.fieldtypes, msg_class.array_lengths, strict=True
-    ):
+    # pymavlink lists fieldtypes in declaration order but array_lengths in wire order
+    lengths = dict(zip(msg_class.ordered_fieldnames, msg_class.array_lengths, strict=True))
+    for name, ctype in zip(names, msg_class.fieldtypes, strict=True):
+        length = lengths[name]
         if length and ctype == "char":
             prop: dict[str, Any] = {"type": "string", "maxLength": length}
         elif length:
@@ -145,9 +146,7 @@ def _sanitize(value: Any, path: str, found: dict[str, str]) -> Any:
         found[path] = _nonfinite_name(value)
         return None
     if isinstance(value, Mapping):
-        return {
-            k: _sanitize(v, f"{path}.{k}" if path else str(k), found) for k, v in value.items()
-        }
+        return {k: _sanitize(v, f"{path}.{k}" if path else str(k), found) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_sanitize(v, f"{path}[{i}]", found) for i, v in enumerate(value)]
     return value
@@ -221,9 +220,7 @@ def _value_schema(value: Any) -> dict[str, Any]:
             "properties": {str(k): _value_schema(v) for k, v in value.items()},
         }
     if isinstance(value, list | tuple):
-        if value and all(
-            isinstance(v, int | float) and not isinstance(v, bool) for v in value
-        ):
+        if value and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
             return {"type": "array", "items": {"type": ["number", "null"]}}
         return {"type": "array"}
     return {}

@@ -11,7 +11,9 @@ topic                       message encoding  content
 /mavlink/rx/<NAME>, tx/...  ``json``          decoded fields + ``header`` {msgid, sysid,
                                               compid, seq}; JSON Schema "mavlink.<NAME>"
                                               generated from pymavlink (schemas.py)
-/ude/state                  ``json``          controller internals per step (runner-defined);
+/ude/state                  ``json``          controller internals per step (runner-defined:
+                                              UDE estimates of eqs 12 and 31, q_r of eq 13,
+                                              q_m and omega_m of eq 14, thrust, torque, ...);
                                               schema "ude.State" derived from the first record
 /ude/events                 ``json``          {kind, text, ...}; schema "ude.Event"
 /pose/actual, /reference    ``json``          foxglove.PoseInFrame in frame "ned"
@@ -31,11 +33,15 @@ then the caller's ``metadata`` (name -> {str: str}) and ``json_metadata`` (name 
 object, stored as {"encoding": "json", "json": text}; ``FlightLogContents.metadata_json`` reads
 it back).
 
-Crash safety: the chunk in progress is closed and written, and the file flushed, as soon as
+Crash safety: the chunk in progress is closed and written, and the file flushed, once
 ``flush_interval_s`` (default 0.5 s) has passed since the last flush in either the wall clock
-(monotonic) or the log times. A SIGKILL therefore loses at most the last ~0.5 s; the reader
-recovers every complete chunk of a truncated file. The check runs on every write, so an idle
-writer keeps its last < 0.5 s buffered: call ``flush()`` when the loop pauses.
+(monotonic) or the log times. A flush costs about 1 ms (chunk compression and message index),
+so it runs at the end-of-tick writes (``write_state``, ``write_pose``, ``write_event``), which
+the runner makes after sending the setpoint, and not between receiving telemetry and sending;
+``write_frame`` flushes only once 1.5 x ``flush_interval_s`` has passed (logs without state
+records). A SIGKILL therefore loses at most the last ~0.5 s (~0.75 s for frame-only logs); the
+reader recovers every complete chunk of a truncated file. The check runs on writes, so an idle
+writer keeps its last data buffered: call ``flush()`` when the loop pauses.
 """
 
 from __future__ import annotations
@@ -66,6 +72,7 @@ EVENTS_TOPIC = "/ude/events"
 POSE_TOPIC = {"actual": "/pose/actual", "reference": "/pose/reference"}
 TF_TOPIC = "/tf"
 TOOL_METADATA = "ude_offboard"
+_MAX_PENDING = 64  # queued frames before they are encoded anyway
 
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
@@ -139,6 +146,7 @@ class FlightLogWriter:
         self._lock = threading.Lock()
         self._clock_ns = clock_ns
         self._flush_interval_ns = int(flush_interval_s * 1e9)
+        self._frame_flush_interval_ns = int(1.5 * flush_interval_s * 1e9)
         self._tf_interval_ns = int(tf_interval_s * 1e9)
         self._last_flush_clock = clock_ns()
         self._chunk_first_log_time: int | None = None
@@ -146,6 +154,7 @@ class FlightLogWriter:
         self._channels: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
         self._decoded_channel: dict[tuple[str, type], int] = {}
+        self._pending: list[tuple[Direction, int, bytes, Any, int | None]] = []
         self._closed = False
         self.message_count = 0
         try:
@@ -241,14 +250,32 @@ class FlightLogWriter:
 
         ``frame`` is the exact wire bytes; ``msg`` the pymavlink message decoded from it, if
         the caller has one (else the frame is decoded here; a frame that does not decode is
-        kept on the raw topic only).
+        kept on the raw topic only). The frame is queued and encoded at the next state, pose
+        or event write (or after 64 frames, or 1.5 x ``flush_interval_s``), so the receive
+        path pays about a microsecond; ``msg`` must not be changed afterwards.
         """
-        raw_topic = RAW_TOPIC.get(direction)
-        if raw_topic is None:
+        if direction not in RAW_TOPIC:
             raise LogError(f"direction: expected 'rx' or 'tx', found {direction!r}")
         data = bytes(frame)
         with self._lock:
             self._check_open()
+            pending = self._pending
+            pending.append((direction, log_time_ns, data, msg, publish_time_ns))
+            if (
+                len(pending) >= _MAX_PENDING
+                or abs(log_time_ns - pending[0][1]) >= self._frame_flush_interval_ns
+                or self._clock_ns() - self._last_flush_clock >= self._frame_flush_interval_ns
+            ):
+                self._drain()
+                self._maybe_flush(log_time_ns, self._frame_flush_interval_ns)
+
+    def _drain(self) -> None:
+        """Encode and add the queued frames (lock held)."""
+        pending = self._pending
+        if not pending:
+            return
+        self._pending = []
+        for direction, log_time_ns, data, msg, publish_time_ns in pending:
             if msg is None:
                 msg = self._decode(data)
             if msg is not None and not type(msg).msgname:
@@ -256,14 +283,16 @@ class FlightLogWriter:
             if publish_time_ns is None:
                 vehicle_ns = _vehicle_time_ns(msg) if msg is not None else None
                 publish_time_ns = log_time_ns if vehicle_ns is None else vehicle_ns
-            self._guard(self._add, self._raw_channel(raw_topic), log_time_ns, publish_time_ns, data)
+            raw_channel = self._channels.get(RAW_TOPIC[direction]) or self._raw_channel(
+                RAW_TOPIC[direction]
+            )
+            self._guard(self._add, raw_channel, log_time_ns, publish_time_ns, data)
             if msg is not None:
                 channel = self._decoded_channel.get((direction, type(msg)))
                 if channel is None:
                     channel = self._register_decoded(direction, type(msg))
                 payload = schemas.encode_json(schemas.mavlink_to_json_obj(msg))
                 self._guard(self._add, channel, log_time_ns, publish_time_ns, payload)
-            self._maybe_flush(log_time_ns)
 
     def write_state(
         self, log_time_ns: int, state: Mapping[str, Any], publish_time_ns: int | None = None
@@ -341,6 +370,7 @@ class FlightLogWriter:
                 return
             self._closed = True
             try:
+                self._drain()
                 self._mcap.finish()
                 self._file.flush()
             except OSError as e:
@@ -402,6 +432,7 @@ class FlightLogWriter:
         obj: Mapping[str, Any],
         publish_time_ns: int | None,
     ) -> None:
+        self._drain()
         try:
             payload = schemas.encode_json(obj)
         except (TypeError, ValueError) as e:
@@ -413,7 +444,7 @@ class FlightLogWriter:
             log_time_ns if publish_time_ns is None else publish_time_ns,
             payload,
         )
-        self._maybe_flush(log_time_ns)
+        self._maybe_flush(log_time_ns, self._flush_interval_ns)
 
     def _add(self, channel: int, log_time_ns: int, publish_time_ns: int, data: bytes) -> None:
         seq = self._sequence.get(channel, 0)
@@ -423,14 +454,15 @@ class FlightLogWriter:
         if self._chunk_first_log_time is None:
             self._chunk_first_log_time = log_time_ns
 
-    def _maybe_flush(self, log_time_ns: int) -> None:
+    def _maybe_flush(self, log_time_ns: int, interval_ns: int) -> None:
         first = self._chunk_first_log_time
-        if (first is not None and abs(log_time_ns - first) >= self._flush_interval_ns) or (
-            self._clock_ns() - self._last_flush_clock >= self._flush_interval_ns
+        if (first is not None and abs(log_time_ns - first) >= interval_ns) or (
+            self._clock_ns() - self._last_flush_clock >= interval_ns
         ):
             self._flush_now()
 
     def _flush_now(self) -> None:
+        self._drain()
         self._guard(self._mcap.flush)
         self._chunk_first_log_time = None
         self._last_flush_clock = self._clock_ns()

@@ -1,0 +1,78 @@
+"""Closed loop against sim_vehicle.dynamics (RK4 at 1 kHz), controller at 200 Hz with a hold."""
+
+import math
+
+import pytest
+from harness import ClosedLoop, hover_at, lissajous
+
+from ude_offboard.control import ControllerParams, load_params
+from ude_offboard.control import quaternion as qm
+
+DEFAULT = ControllerParams()
+
+
+def test_hover_holds():
+    sim = ClosedLoop(DEFAULT, pos0=(0.05, -0.05, -0.9), q0=qm.from_euler_zyx(0.1, -0.1, 0.2))
+    log = sim.run(12.0, hover_at((0.0, 0.0, -1.0), yaw_rad=0.3))
+    err = [max(abs(p[i] - r[i]) for p, r in zip(log.pos[-200:], log.pos_ref[-200:], strict=True))
+           for i in range(3)]
+    assert max(err) < 2e-4
+    assert qm.to_euler_zyx(log.q[-1])[2] == pytest.approx(0.3, abs=1e-3)
+    assert log.cmd[-1].thrust_n == pytest.approx(0.063 * 9.81, rel=1e-4)
+
+
+@pytest.mark.parametrize("lag_s", [0.0, 0.01])
+def test_lissajous_rmse_below_1_mm(lag_s):
+    sim = ClosedLoop(DEFAULT, pos0=(0.0, 0.0, -1.0), vel0=(0.5, 0.25, 0.0), motor_lag_s=lag_s)
+    log = sim.run(30.0, lissajous)
+    rmse = log.rmse_pos(t_from=5.0)
+    assert math.sqrt(sum(x * x for x in rmse)) < 1e-3, rmse
+
+
+def test_paper_preset_oscillates_horizontally_on_the_lissajous():
+    paper = load_params(ControllerParamsPath(), preset="paper")
+    sim = ClosedLoop(paper, pos0=(0.0, 0.0, -1.0), vel0=(0.5, 0.25, 0.0))
+    log = sim.run(15.0, lissajous)
+    rmse = log.rmse_pos(t_from=5.0)
+    assert rmse[0] > 0.02 and rmse[1] > 0.005, rmse  # vs < 1 mm with the default preset
+    # the oscillation grows from a 1 mm start to a limit cycle at the tilt limit
+    early = max(abs(p[0] - r[0]) for p, r in zip(log.pos[:100], log.pos_ref[:100], strict=True))
+    late = max(abs(p[0] - r[0]) for p, r in zip(log.pos[-400:], log.pos_ref[-400:], strict=True))
+    assert late > 20 * early
+
+
+def ControllerParamsPath():  # noqa: N802
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[2] / "configs" / "mambo.toml"
+
+
+def test_force_disturbance_is_estimated_and_rejected():
+    d = (0.02, -0.015, 0.03)  # N (NED), ~5 % of the weight
+    t_on = 1.0
+    sim = ClosedLoop(DEFAULT, force_ned_n=lambda t: d if t >= t_on else (0.0, 0.0, 0.0))
+    log = sim.run(12.0, hover_at((0.0, 0.0, -1.0)), keep_states=True)
+    t5 = t_on + 5.0 * max(DEFAULT.position.t_xi_s)
+    for t, s in zip(log.t, log.states, strict=True):
+        if t >= t5 + 0.01:
+            est = s["d_xi_hat_ned_n"]
+            for i in range(3):
+                assert est[i] == pytest.approx(d[i], rel=0.02), (t, est)
+    final = log.states[-1]["pos_err_ned_m"]
+    assert max(abs(x) for x in final) < 5e-5
+
+
+def test_torque_disturbance_is_estimated_and_rejected():
+    d = (0.002, -0.002, 0.0005)  # N m: the paper's Case III step, plus some yaw
+    t_on = 1.0
+    sim = ClosedLoop(DEFAULT, torque_frd_nm=lambda t: d if t >= t_on else (0.0, 0.0, 0.0))
+    log = sim.run(12.0, hover_at((0.0, 0.0, -1.0)), keep_states=True)
+    t5 = t_on + 5.0 * max(DEFAULT.attitude.t_q_s)
+    for t, s in zip(log.t, log.states, strict=True):
+        if t >= t5 + 0.01:
+            est = s["d_q_hat_frd_nm"]
+            for i in range(3):
+                assert est[i] == pytest.approx(d[i], rel=0.02), (t, est)
+    final = log.states[-1]
+    assert max(abs(x) for x in final["pos_err_ned_m"]) < 5e-5
+    assert qm.angle_between(tuple(log.q[-1]), qm.IDENTITY) < 1e-3

@@ -1,0 +1,92 @@
+"""MAVSDK-Python 4.x (native API) flies the simulated vehicle as it would fly PX4: connects,
+sees health and telemetry, arms, takes off, holds 3 s in OFFBOARD on an attitude setpoint
+at hover thrust, stops offboard, lands, and is disarmed automatically after touchdown."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+mavsdk = pytest.importorskip("mavsdk")
+
+from mavsdk import ComponentType, Configuration, Mavsdk  # noqa: E402
+from mavsdk.plugins.action import Action  # noqa: E402
+from mavsdk.plugins.offboard import Attitude, Offboard  # noqa: E402
+from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
+
+from ude_offboard.control.params import VehicleParams  # noqa: E402
+
+VEHICLE = VehicleParams()
+HOVER_NORM = VEHICLE.hover_thrust_n / VEHICLE.thrust_max_n
+
+
+def _poll(pred, timeout_s: float, step_s: float = 0.05) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step_s)
+    return pred()
+
+
+@pytest.mark.slow
+def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
+    port = udp_port
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
+    try:
+        sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        sim = sim_factory(f"udpout:127.0.0.1:{port}")
+        system = sdk.first_autopilot(10.0)
+        assert system is not None, "MAVSDK did not discover the autopilot"
+        tel, act, off = Telemetry(system), Action(system), Offboard(system)
+
+        assert _poll(lambda: tel.health_all_ok(), 10.0), str(tel.health())
+        h = tel.health()
+        assert h.is_armable and h.is_local_position_ok and h.is_global_position_ok
+        assert h.is_home_position_ok
+
+        stamps: list[int] = []
+        lock = threading.Lock()
+
+        def on_q(q, _ud) -> None:
+            with lock:
+                stamps.append(q.timestamp_us)
+
+        handle = tel.subscribe_attitude_quaternion(on_q)
+        assert _poll(lambda: len(stamps) >= 100, 10.0)
+        tel.unsubscribe_attitude_quaternion(handle)
+        with lock:
+            n, span_us = len(stamps), stamps[-1] - stamps[0]
+        # Messages per second of vehicle time (the vehicle's own timestamps).
+        assert span_us > 0 and (n - 1) * 1e6 / span_us >= 20.0
+
+        act.arm()
+        assert _poll(lambda: tel.armed(), 5.0)
+        act.takeoff()
+        assert _poll(lambda: tel.in_air(), 10.0)
+        assert _poll(lambda: tel.flight_mode() == FlightMode.HOLD
+                     and sim.snapshot().pos_ned_m[2] < -0.8, 15.0), sim.status_line()
+
+        off.set_attitude(Attitude(0.0, 0.0, 0.0, HOVER_NORM))
+        time.sleep(1.2)  # the setpoint stream must run > 1 s before OFFBOARD in the air
+        off.start()
+        assert _poll(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 3.0)
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:
+            s = sim.snapshot()
+            assert tel.flight_mode() == FlightMode.OFFBOARD, sim.status_line()
+            assert s.mode == "OFFBOARD" and not s.landed and s.pos_ned_m[2] < -0.3
+            time.sleep(0.1)
+        off.stop()
+        assert _poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
+
+        act.land()
+        assert _poll(lambda: not tel.in_air(), 15.0), sim.status_line()
+        assert _poll(lambda: not tel.armed(), 10.0), sim.status_line()
+        td = sim.plant.touchdown
+        assert td is not None and td.speed_m_s < 1.0
+        assert sim.counters()["rx_malformed"] == 0
+    finally:
+        sdk.destroy()
