@@ -85,7 +85,7 @@ COUNTER_NAMES = (
     "ticks", "rx_datagrams", "rx_frames", "rx_malformed", "rx_not_for_us", "rx_ignored",
     "setpoints_accepted", "setpoints_rejected", "commands", "commands_unsupported",
     "params_set", "tx_frames", "tx_bytes", "tx_errors", "lockstep_timeouts", "overruns",
-    "statustext_suppressed",
+    "statustext_suppressed", "rx_handler_errors",
 )
 
 
@@ -602,7 +602,10 @@ class SimVehicle:
             del self._peers[:-8]
         for m in msgs:
             c["rx_frames"] += 1
-            self._handle(m)
+            try:
+                self._handle(m)
+            except Exception:  # a field no handler anticipated: drop the message, keep flying
+                c["rx_handler_errors"] += 1
         self._flush_events()
 
     def _for_us(self, m, comp: bool = True) -> bool:
@@ -708,9 +711,6 @@ class SimVehicle:
             result, after = self._request_message(p[0])
         elif cmd == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             result, after = ap.ACCEPTED, self._autopilot_version()
-        elif cmd == mavlink2.MAV_CMD_REQUEST_PROTOCOL_VERSION:
-            result = ap.ACCEPTED
-            after = mavlink2.MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)
         elif cmd == mavlink2.MAV_CMD_GET_HOME_POSITION:
             result, after = ap.ACCEPTED, self._home_position()
         else:

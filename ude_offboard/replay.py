@@ -20,16 +20,46 @@ from dataclasses import dataclass, field
 from ude_offboard.control import Cascade
 from ude_offboard.control.params import params_from_dict
 from ude_offboard.errors import LinkError, LogError
-from ude_offboard.link.codec import TelemetryAssembler
+from ude_offboard.link import get_profile
+from ude_offboard.link.codec import TelemetryAssembler, actuator_target, attitude_target
+from ude_offboard.link.connection import mavlink
 from ude_offboard.log import read_log
 
 COMPARED = ("valid", "thrust_n", "torque_frd_nm", "q_m_wxyz", "omega_m_frd_rad_s", "q_r_wxyz")
+SETPOINTS = ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
+
+
+def _fields(msg: object) -> dict:
+    d = msg.to_dict()  # type: ignore[attr-defined]
+    d.pop("mavpackettype", None)
+    return d
+
+
+def _wire_fields(msg: object, like: object) -> dict:
+    """`msg` as it reads after a trip through the wire (float32 fields), framed like `like`."""
+    mav = mavlink.MAVLink(None, srcSystem=like.get_srcSystem(),  # type: ignore[attr-defined]
+                          srcComponent=like.get_srcComponent())  # type: ignore[attr-defined]
+    mav.seq = like.get_seq()  # type: ignore[attr-defined]
+    return _fields(mav.decode(bytearray(msg.pack(mav))))  # type: ignore[attr-defined]
+
+
+def _logged_setpoints(contents: object) -> dict[int, object]:
+    """Sent setpoints by the vehicle tick they answer (time_boot_ms / time_usec)."""
+    out: dict[int, object] = {}
+    for _, msg in contents.mavlink("tx"):  # type: ignore[attr-defined]
+        name = msg.get_type()
+        if name == "SET_ATTITUDE_TARGET":
+            out[int(msg.time_boot_ms) * 1000] = msg
+        elif name == "SET_ACTUATOR_CONTROL_TARGET":
+            out[int(msg.time_usec)] = msg
+    return out
 
 
 @dataclass
 class RerunResult:
     steps: int = 0
     compared: int = 0
+    frames_compared: int = 0
     mismatches: list[str] = field(default_factory=list)
     mismatch_count: int = 0
     truncated: bool = False
@@ -65,6 +95,8 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
     mission, _ = build_mission(spec, params, csv_text=contents.metadata_json("trajectory"))
     cascade = Cascade(params)
     records = [m.value for m in contents.messages("/ude/state") if m.value is not None]
+    logged_tx = _logged_setpoints(contents)
+    profile = get_profile(spec.profile)
     assembler = TelemetryAssembler()
     k = 0
     activated = False
@@ -97,12 +129,26 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
             "q_r_wxyz": list(cascade.state.q_r_wxyz),
         }
         res.compared += 1
-        for name in COMPARED:
-            if not _same(mine[name], rec[name]):
-                res.mismatch_count += 1
-                if len(res.mismatches) < max_reported:
-                    res.mismatches.append(f"t {rec['t_s']:.3f} s: {name} replayed {mine[name]} "
-                                          f"!= logged {rec[name]}")
+        diffs = [(name, mine[name], rec[name]) for name in COMPARED
+                 if not _same(mine[name], rec[name])]
+        sent = logged_tx.get(sample.time_boot_ms * 1000) if rec.get("sent") else None
+        if sent is not None:
+            res.frames_compared += 1
+            tgt = {"target_system": sent.target_system, "target_component": sent.target_component}
+            if spec.output == "attitude":
+                again = attitude_target(cmd, params.vehicle, profile, sample.time_boot_ms, **tgt)
+            else:
+                again = actuator_target(cmd, params.vehicle, profile,
+                                        sample.time_boot_ms * 1000, **tgt)
+            a = _wire_fields(again, sent) if again is not None else {}
+            b = _fields(sent)
+            diffs += [(f"{sent.get_type()}.{k}", a.get(k), b[k]) for k in b
+                      if not _same(a.get(k), b[k])]
+        for name, replayed, logged in diffs:
+            res.mismatch_count += 1
+            if len(res.mismatches) < max_reported:
+                res.mismatches.append(f"t {rec['t_s']:.3f} s: {name} replayed {replayed} "
+                                      f"!= logged {logged}")
     if res.truncated:
         res.note = (f"log truncated: recovered {res.recovered_messages} messages, "
                     f"{len(records)} controller steps")
@@ -142,7 +188,8 @@ def replay_main(args: argparse.Namespace) -> int:
     res = rerun(args.log)
     if res.note:
         print(res.note)
-    print(f"replayed {res.steps} steps, compared {res.compared} commands: "
+    print(f"replayed {res.steps} steps, compared {res.compared} commands and "
+          f"{res.frames_compared} setpoint frames: "
           + ("all identical" if res.ok else f"{res.mismatch_count} mismatching fields"))
     for line in res.mismatches:
         print("  " + line)

@@ -42,6 +42,7 @@ from ude_offboard.log import FlightLogWriter
 from ude_offboard.paths import default_config_path
 
 MISSIONS = ("hover", "lissajous", "toss", "trajectory")
+LOCKSTEP_STALE_S = 0.5  # wall-clock staleness bound against a lockstep simulated vehicle
 
 
 @dataclass(frozen=True)
@@ -355,13 +356,19 @@ def fly_simulated(spec_args: dict[str, Any], scenario: str, seed: int = 0,
     from ude_offboard.paths import scenario_path
 
     port = _free_udp_port()
+    if lockstep:
+        # The vehicle's clock waits for our setpoints, so a stall of this process (a busy
+        # machine) is not a dead link: loosen the wall-clock staleness bound and let the
+        # vehicle wait as long before it advances on its own.
+        spec_args = {"stale_s": LOCKSTEP_STALE_S, **spec_args}
     spec = FlightSpec(connect=f"udpin:127.0.0.1:{port}", **spec_args)
     params = params or resolve_params(spec.config_path, spec.preset, spec.controller)
     sim_holder: list[Any] = []
 
     def start_vehicle(_: Link) -> None:
         sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=str(scenario_path(scenario)),
-                         vehicle=params.vehicle, lockstep=lockstep, seed=seed)
+                         vehicle=params.vehicle, lockstep=lockstep, seed=seed,
+                         lockstep_timeout_s=LOCKSTEP_STALE_S)
         sim.start()
         sim_holder.append(sim)
 

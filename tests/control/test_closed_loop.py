@@ -30,7 +30,7 @@ def test_lissajous_rmse_below_1_mm(lag_s):
 
 
 def test_paper_preset_oscillates_horizontally_on_the_lissajous():
-    paper = load_params(ControllerParamsPath(), preset="paper")
+    paper = load_params(config_path(), preset="paper")
     sim = ClosedLoop(paper, pos0=(0.0, 0.0, -1.0), vel0=(0.5, 0.25, 0.0))
     log = sim.run(15.0, lissajous)
     rmse = log.rmse_pos(t_from=5.0)
@@ -41,7 +41,7 @@ def test_paper_preset_oscillates_horizontally_on_the_lissajous():
     assert late > 20 * early
 
 
-def ControllerParamsPath():  # noqa: N802
+def config_path():
     from pathlib import Path
 
     return Path(__file__).resolve().parents[2] / "configs" / "mambo.toml"
@@ -66,7 +66,7 @@ def test_torque_disturbance_is_estimated_and_rejected():
     d = (0.002, -0.002, 0.0005)  # N m: the paper's Case III step, plus some yaw
     t_on = 1.0
     sim = ClosedLoop(DEFAULT, torque_frd_nm=lambda t: d if t >= t_on else (0.0, 0.0, 0.0))
-    log = sim.run(12.0, hover_at((0.0, 0.0, -1.0)), keep_states=True)
+    log = sim.run(20.0, hover_at((0.0, 0.0, -1.0)), keep_states=True)
     t5 = t_on + 5.0 * max(DEFAULT.attitude.t_q_s)
     for t, s in zip(log.t, log.states, strict=True):
         if t >= t5 + 0.01:

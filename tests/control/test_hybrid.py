@@ -38,7 +38,7 @@ def test_defaults_are_the_papers_case_iii_values() -> None:
     assert p.kp == (0.03, 0.03, 0.01) and p.kd == (0.06, 0.06, 0.02)
     assert p.jump_energy_threshold == pytest.approx(2 * 0.15 * 0.06)
     assert HybridParams(**p.as_dict()) == p
-    assert HybridParams(**TUNED_MAMBO).k2 == (0.252, 0.252, 0.378)
+    assert HybridParams(**TUNED_MAMBO).k2 == (0.504, 0.504, 0.756)
 
 
 @pytest.mark.parametrize(
@@ -322,8 +322,8 @@ def test_tracks_the_lissajous_nominally() -> None:
                      rotor_limits=True, motor_lag_s=0.01)
     log = sim.run(30.0, lissajous, keep_states=True)
     rmse = log.rmse_pos(t_from=5.0)
-    assert max(rmse) < 5e-3  # a few mm, ideal sensors, no disturbance
-    assert log.max_abs_pos_err(t_from=5.0) < 1e-2
+    assert max(rmse) < 2e-3  # about 0.3 mm in x with ideal sensors and no disturbance
+    assert log.max_abs_pos_err(t_from=5.0) < 5e-3
     assert all(s["hybrid_h"] == 1.0 for s in log.states)
     assert sim.ctrl.hybrid_attitude.jumps == 0
 

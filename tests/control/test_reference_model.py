@@ -37,8 +37,8 @@ def test_q_r_and_minus_q_r_are_the_same_target():
     q_r = qm.from_euler_zyx(0.0, 0.0, 0.3)
     neg = tuple(-x for x in q_r)
     for _ in range(200):
-        qa, wa, da = a.update(0.005, q_r, q0, (0.0, 0.0, 0.0))
-        qb, wb, db = b.update(0.005, neg, q0, (0.0, 0.0, 0.0))
+        qa, wa, _ = a.update(0.005, q_r, q0, (0.0, 0.0, 0.0))
+        qb, wb, _ = b.update(0.005, neg, q0, (0.0, 0.0, 0.0))
         assert qa == pytest.approx(qb, abs=1e-12) and wa == pytest.approx(wb, abs=1e-12)
 
 

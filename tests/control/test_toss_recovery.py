@@ -309,3 +309,14 @@ def test_case1_scenario_on_the_plant() -> None:
     truth = plant.truth
     assert all(abs(truth.pos_ned_m[i] - mission.hold_pos_ned_m[i]) < 0.05 for i in range(3))
     assert qm.tilt_rad(truth.q_wxyz) < math.radians(3.0)
+
+
+def test_bad_samples_cause_no_transition() -> None:
+    m = to_stage(2)
+    nan = float("nan")
+    m.reference(0.3, meas(q=(nan, 0.0, 0.0, 0.0)))
+    m.reference(0.31, meas(omega=(0.0, nan, 0.0)))
+    assert m.stage == 2
+    m = to_stage(4)
+    ref = m.reference(0.5, meas(vel=(0.0, 0.0, 0.0), pos=(nan, 0.0, -1.0)))
+    assert m.stage == 4 and ref.is_finite()

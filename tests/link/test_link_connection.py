@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import socket
+import time
 
 import pytest
 
@@ -103,6 +104,15 @@ def pair():
         companion.close()
 
 
+def recv_frames(link: Link, n: int = 1, timeout_s: float = 2.0) -> list:
+    """At least n frames (or what came within timeout_s)."""
+    got: list = []
+    end = time.monotonic() + timeout_s
+    while len(got) < n and time.monotonic() < end:
+        got += link.recv(timeout_s=end - time.monotonic())
+    return got
+
+
 def heartbeat(kind=mavlink.MAV_TYPE_QUADROTOR):
     return mavlink.MAVLink_heartbeat_message(kind, mavlink.MAV_AUTOPILOT_PX4, 1, 0, 3, 3)
 
@@ -115,11 +125,7 @@ def test_frames_flow_both_ways_with_hooks_and_counters(pair):
 
     for i in range(3):
         assert vehicle.send(mavlink.MAVLink_system_time_message(i, 1000 + i))
-    got = []
-    while len(got) < 3:
-        batch = companion.recv(timeout_s=2.0)
-        assert batch, "no frames within 2 s"
-        got += batch
+    got = recv_frames(companion, 3)
     assert [m.time_boot_ms for m in got] == [1000, 1001, 1002]
     assert all((m.get_srcSystem(), m.get_srcComponent()) == (1, 1) for m in got)
 
@@ -152,11 +158,7 @@ def test_bad_data_is_counted_not_returned(pair):
         raw.sendto(bytes(corrupt), companion.local_address)
         raw.sendto(b"\x00garbage\x01", companion.local_address)
         raw.sendto(good, companion.local_address)
-        got = []
-        for _ in range(20):
-            got += companion.recv(timeout_s=0.5)
-            if got:
-                break
+        got = recv_frames(companion)
     finally:
         raw.close()
     assert [m.get_type() for m in got] == ["HEARTBEAT"]
@@ -183,11 +185,37 @@ def test_signing_rejects_unsigned_frames(pair):
     assert companion.recv(timeout_s=0.3) == []
     vehicle.setup_signing(key)
     vehicle.send(heartbeat())
-    got = []
-    for _ in range(10):
-        got += companion.recv(timeout_s=0.3)
-        if got:
-            break
+    got = recv_frames(companion)
     assert [m.get_type() for m in got] == ["HEARTBEAT"]
     with pytest.raises(LinkError, match="32 bytes"):
         companion.setup_signing(b"short")
+
+
+def test_write_resends_recorded_frames_unchanged(pair):
+    companion, vehicle, frames = pair
+    # a frame recorded from some other system (sysid 9, compid 1, seq 77)
+    mav = mavlink.MAVLink(None, srcSystem=9, srcComponent=1)
+    mav.seq = 77
+    recorded = heartbeat().pack(mav)
+    assert vehicle.write(recorded)
+    got = recv_frames(companion)
+    assert len(got) == 1
+    assert bytes(got[0].get_msgbuf()) == recorded
+    assert (got[0].get_srcSystem(), got[0].get_seq()) == (9, 77)
+    tx = [f for f in frames["vehicle"] if f[0] == "tx"]
+    assert tx[-1][2] == recorded and tx[-1][3] is None
+    assert companion.write(recorded)  # the companion now knows its peer
+    assert [m.get_srcSystem() for m in vehicle.recv(timeout_s=1.0)] == [9]
+
+
+def test_tcp_server_and_client():
+    with Link("tcpin:127.0.0.1:0") as server:
+        assert server.send(heartbeat()) is False  # nobody connected yet
+        with Link(f"tcp:127.0.0.1:{server.local_address[1]}", source_system=1,
+                  source_component=1) as client:
+            assert client.send(heartbeat())
+            got = recv_frames(server)
+            assert [m.get_type() for m in got] == ["HEARTBEAT"]
+            assert server.send(heartbeat(mavlink.MAV_TYPE_ONBOARD_CONTROLLER))
+            back = client.recv(timeout_s=1.0)
+            assert [m.type for m in back] == [mavlink.MAV_TYPE_ONBOARD_CONTROLLER]

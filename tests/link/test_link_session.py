@@ -482,3 +482,39 @@ def test_landed_state_decides_idle_thrust():
     s.on_message(ess(mavlink.MAVLink_extended_sys_state_message(
         0, mavlink.MAV_LANDED_STATE_ON_GROUND)), h.now_s)
     assert not s.airborne and s.idle_command(sample).thrust_n == 0.0
+
+
+def test_euler_attitude_source():
+    """A vehicle without ATTITUDE_QUATERNION: ticks complete on ATTITUDE (30) instead."""
+    h = make(attitude_source="ATTITUDE")
+    v = h.vehicle
+    orig = v.telemetry
+
+    def euler_telemetry(**kw):
+        out = orig(**kw)
+        aq = out.pop()
+        out.append(v.wire(mavlink.MAVLink_attitude_message(aq.time_boot_ms, 0.0, 0.0, 0.5,
+                                                           0.0, 0.0, 0.0)))
+        return out
+    v.telemetry = euler_telemetry
+    activate(h)
+    asked = {int(m.param1) for _, m in h.sent_of("COMMAND_LONG", CMD_INTERVAL)}
+    assert mavlink.MAVLINK_MSG_ID_ATTITUDE in asked
+    assert mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION not in asked
+    q = v.setpoints[-1][1].q
+    assert 2 * math.atan2(q[3], q[0]) == pytest.approx(0.5, abs=1e-6)  # idle keeps the heading
+    with pytest.raises(ConfigError, match=r"session\.attitude_source"):
+        SessionConfig(attitude_source="GPS")
+
+
+def test_in_progress_waits_without_resending():
+    v = FakeVehicle(mode_result=mavlink.MAV_RESULT_IN_PROGRESS)
+    h = make(vehicle=v)
+    h.run_until(lambda: h.session.state is S.REQUEST_MODE, 3.0)
+    h.run(2.0)
+    assert len(h.sent_of("COMMAND_LONG", CMD_MODE)) == 1
+    v.custom_mode = PX4_OFFBOARD  # the mode change completes
+    v.mode_result = None
+    activate(h)
+    assert len(h.sent_of("COMMAND_LONG", CMD_MODE)) == 1
+    assert any("IN_PROGRESS" in t for t in kinds(h, "command"))

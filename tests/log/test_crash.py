@@ -20,7 +20,7 @@ _CHILD = textwrap.dedent(
     """
     import sys, time
     sys.path.insert(0, sys.argv[2])
-    from log_helpers import Sender, companion_setpoint, vehicle_tick
+    from log_testkit import Sender, companion_setpoint, vehicle_tick
     from ude_offboard.log import FlightLogWriter
 
     vehicle, companion = Sender(1, 1), Sender(1, 191)

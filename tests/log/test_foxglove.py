@@ -6,7 +6,7 @@ import math
 from pathlib import Path
 
 import pytest
-from log_helpers import T0_NS, check_schema, validate
+from log_testkit import T0_NS, check_schema, validate
 
 from ude_offboard.control import quaternion as quat
 from ude_offboard.log import FlightLogWriter, read_log

@@ -7,7 +7,7 @@ import struct
 from pathlib import Path
 
 import pytest
-from log_helpers import T0_NS, Sender, companion_setpoint, vehicle_tick, write_flight
+from log_testkit import T0_NS, Sender, companion_setpoint, vehicle_tick, write_flight
 from pymavlink import mavutil
 
 from ude_offboard.errors import LogError

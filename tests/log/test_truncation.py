@@ -7,7 +7,7 @@ import random
 from pathlib import Path
 
 import pytest
-from log_helpers import write_flight
+from log_testkit import write_flight
 from mcap.reader import make_reader
 
 from ude_offboard.errors import LogError
@@ -137,3 +137,27 @@ def test_a_damaged_chunk_is_skipped_and_reading_goes_on(
     lost = sorted(set(range(400)) - set(states))
     assert lost and lost == list(range(lost[0], lost[-1] + 1))  # one contiguous gap
     assert len(lost) <= 21  # one chunk: 0.1 s of 200 Hz ticks
+
+
+@pytest.mark.parametrize("chunked", [True, False])
+def test_files_from_other_mcap_writers_are_read(tmp_path: Path, chunked: bool) -> None:
+    from mcap.writer import Writer
+
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, use_chunking=chunked, chunk_size=200)
+        w.start()
+        schema = w.register_schema("x.Thing", "jsonschema", b'{"type": "object"}')
+        channel = w.register_channel("/thing", "json", schema)
+        for k in range(50):
+            w.add_message(channel, k, b'{"k": %d}' % k, k)
+        w.finish()
+    data = path.read_bytes()
+    c = read_log(path)
+    assert not c.truncated and [m.value["k"] for m in c.messages("/thing")] == list(range(50))
+    previous = 0
+    for offset in range(8, len(data), 37):
+        path.write_bytes(data[:offset])
+        n = read_log(path).recovered_messages
+        assert n >= previous
+        previous = n

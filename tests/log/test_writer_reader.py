@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 import pytest
-from log_helpers import (
+from log_testkit import (
     T0_NS,
     Sender,
     check_schema,
@@ -136,9 +136,12 @@ def test_nonfinite_floats_are_standard_json_and_restored(tmp_path: Path) -> None
         log.write_frame("tx", T0_NS, frame, msg)
         log.write_state(T0_NS, {"a": math.nan, "v": [1.0, -math.inf], "n": {"x": math.inf}})
     c = read_log(path)
+    for topic in ("/mavlink/tx/SET_ATTITUDE_TARGET", "/ude/state"):
+        check_schema(c.channels[topic].schema)
+        validate(_strict_json(c.messages(topic)[0].data), c.channels[topic].schema)
     (sp,) = c.decoded("tx", "SET_ATTITUDE_TARGET")
     raw = _strict_json(sp.data)
-    assert raw["body_roll_rate"] is None
+    assert "body_roll_rate" not in raw  # left out (Foxglove shows a gap), listed in nonfinite
     assert raw["nonfinite"] == {
         "body_roll_rate": "NaN",
         "body_pitch_rate": "Infinity",
@@ -159,7 +162,8 @@ def test_nonfinite_floats_are_standard_json_and_restored(tmp_path: Path) -> None
     "obj",
     [
         {"a": 1.5, "b": [1, 2, 3], "c": "text", "d": True, "e": None},
-        {"q": [math.nan, 0.0, math.inf], "deep": {"x": [{"y": -math.inf}]}},
+        {"q": [math.nan, 0.0, math.inf], "deep": {"x": [{"y": -math.inf}], "z": math.nan}},
+        {"m": [[1.0, math.nan], [0.0, 1.0]], "k": 3, "ok": [1.0, 2.0]},
         {"s": "NaN", "t": "Infinity"},  # strings that look like the markers stay strings
     ],
 )
@@ -189,7 +193,8 @@ def test_generated_schema_covers_field_kinds() -> None:
     props = s["properties"]
     assert props["repr_offset_q"]["type"] == "array"
     assert props["repr_offset_q"]["minItems"] == props["repr_offset_q"]["maxItems"] == 4
-    assert props["q1"]["type"] == ["number", "null"]
+    assert props["q1"]["type"] == "number"
+    assert "q1" not in s["required"] and "time_boot_ms" in s["required"]
     assert props["time_boot_ms"] == {
         "type": "integer",
         "minimum": 0,
@@ -282,6 +287,10 @@ def test_writer_rejects_bad_input_with_log_errors(tmp_path: Path) -> None:
         log.write_frame("up", T0_NS, b"")  # type: ignore[arg-type]
     with pytest.raises(LogError, match="JSON-able"):
         log.write_state(T0_NS, {"x": object()})
+    with pytest.raises(LogError, match="int nanoseconds"):
+        log.write_state(1.5, {"x": 1})  # type: ignore[arg-type]
+    with pytest.raises(LogError, match="int nanoseconds"):
+        log.write_frame("rx", -1, b"")
     log.close()
     log.close()  # idempotent
     assert log.closed

@@ -70,7 +70,7 @@ def test_acks_go_to_each_sender_and_unknown_is_unsupported(lockstep_pair):
     gcs = mavlink2.MAVLink(None, 255, 190)
     sdk = mavlink2.MAVLink(None, 1, 195)  # MAVSDK's companion identity: our own sysid
     for mav, (s, comp) in ((gcs, (255, 190)), (sdk, (1, 195))):
-        ack = c.command_and_ack(mavlink2.MAV_CMD_REQUEST_PROTOCOL_VERSION, mav=mav)
+        ack = c.command_and_ack(520, 1.0, mav=mav)
         assert ack.result == ACCEPTED
         assert (ack.target_system, ack.target_component) == (s, comp)
     ack = c.command_and_ack(31999)
@@ -99,6 +99,7 @@ def test_offboard_on_ground_then_arm_needs_setpoints(lockstep_pair):
     ack = c.command_and_ack(176, 1.0, 6.0, 0.0, stream=False)
     assert ack.result == ACCEPTED  # PX4 v1.16: accepted on the ground with no stream
     assert c.command_and_ack(400, 1.0, stream=False).result == TEMP_REJECTED
+    c.fly(1, thrust=0.0)  # one setpoint is enough to arm (v1.16)
     assert c.command_and_ack(400, 1.0, thrust=0.0).result == ACCEPTED
     c.fly(20, thrust=0.0)
     hb = c.wait_type("HEARTBEAT", 10.0)
@@ -120,14 +121,13 @@ def test_offboard_loss_failsafe_timing_and_gentle_landing(lockstep_pair):
                            on_tick=lambda s: log.append(s))
     c.fly(round(1.05 * 200))
     assert c.command_and_ack(176, 1.0, 6.0, 0.0).result == ACCEPTED
-    c.fly(100)
-    last_sp_tick = sim.snapshot().tick - 1  # the setpoint answered the previous tick's data
+    ticks = c.fly(100)
+    t_sp = ticks[-1].time_boot_ms * 1e-3  # the last setpoint answered this tick's telemetry
     c.record = False
     # Stop streaming: the vehicle advances on its lockstep timeout.
     s = sim.wait_until(lambda s: not s.armed, 60.0)
     assert s is not None, sim.status_line()
-    trip = next(x for x in log if x.failsafe or x.mode != "OFFBOARD")
-    t_sp = (last_sp_tick) * 0.005
+    trip = next(x for x in log if x.t_s > t_sp and (x.failsafe or x.mode != "OFFBOARD"))
     assert 1.0 < trip.t_s - t_sp <= 1.0 + 0.005 + 1e-9
     assert trip.mode == "AUTO.LAND"
     after = [x for x in log if x.t_s >= trip.t_s]
@@ -145,9 +145,13 @@ def test_dead_companion_still_advances(sim_factory, companion_factory):
 
 
 def _count(c, name: str, ticks: int) -> int:
+    """How many `name` messages the vehicle stamped within `ticks` consecutive ticks."""
     c.messages.clear()
-    c.fly(ticks)
-    return sum(1 for m in c.messages if m.get_type() == name)
+    got = c.fly(ticks + 20)
+    t0 = got[10].time_boot_ms
+    t1 = t0 + ticks * 5
+    return sum(1 for m in c.messages
+               if m.get_type() == name and t0 <= m.time_boot_ms < t1)
 
 
 def test_set_message_interval_and_get(lockstep_pair):
@@ -168,20 +172,22 @@ def test_set_message_interval_and_get(lockstep_pair):
     assert c.command_and_ack(511, 12345.0, 1000.0).result == UNSUPPORTED
 
 
+def _requested(c, name: str, *params: float):
+    c.last.pop(name, None)
+    ack = c.command_and_ack(*params)
+    assert ack.result == ACCEPTED
+    return c.last.get(name) or c.wait_type(name)
+
+
 def test_request_message(lockstep_pair):
     _sim, c = lockstep_pair()
-    c.messages.clear()
-    assert c.command_and_ack(512, 148.0).result == ACCEPTED
-    av = c.wait_type("AUTOPILOT_VERSION")
+    av = _requested(c, "AUTOPILOT_VERSION", 512, 148.0)
     assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     assert av.flight_sw_version >> 24 == 1
-    assert c.command_and_ack(512, 242.0).result == ACCEPTED
-    assert c.wait_type("HOME_POSITION") is not None
-    assert c.command_and_ack(512, 245.0).result == ACCEPTED
-    assert c.wait_type("EXTENDED_SYS_STATE").landed_state == 1
-    assert c.command_and_ack(520, 1.0).result == ACCEPTED
-    assert c.wait_type("AUTOPILOT_VERSION") is not None
+    assert _requested(c, "HOME_POSITION", 512, 242.0).latitude == round(47.397742e7)
+    assert _requested(c, "EXTENDED_SYS_STATE", 512, 245.0).landed_state == 1
+    assert _requested(c, "AUTOPILOT_VERSION", 520, 1.0) is not None
     assert c.command_and_ack(512, 9999.0).result == UNSUPPORTED
 
 
@@ -273,7 +279,7 @@ def test_thrust_body_extension_on_the_wire(lockstep_pair):
     sim, c = lockstep_pair()
     c.next_tick()
     c.setpoint(thrust=float("nan"), type_mask=7 | 32, thrust_body=(0.0, 0.0, -0.42))
-    c.fly(2)
+    c.next_tick()
     assert sim.autopilot.sp_thrust_norm == pytest.approx(0.42, abs=1e-6)
     assert sim.counters()["setpoints_rejected"] == 0
     c.next_tick()

@@ -91,6 +91,7 @@ class AttitudeUde:
             s = inv_t[i] * (integral[i] + z2)
             t = gyro[i] + j[i] * (domega_m[i] - wq - s)  # (31)
             tau_raw[i] = t
+            d_hat[i] = s
             if t > tau_max[i]:
                 t, sat[i] = tau_max[i], True
             elif t < -tau_max[i]:

@@ -171,7 +171,8 @@ class Cascade:
                 tilt_lim = self.position_ude.tilt_limited
                 thrust_lim = self.position_ude.thrust_limited
             thrust, q_r = attitude_from_force(f_xi, ref.yaw_rad)
-        q_m, omega_m, domega_m = self.reference_model.update(dt, q_r, q, omega)
+        q_m, omega_m, domega_m = self.reference_model.update(
+            dt, q_r, q, omega, attitude_only=self._mode == "attitude")
         if self.hybrid_attitude is not None:
             tau_raw = self.hybrid_attitude.update(dt, q, omega, q_m, omega_m, domega_m)
             tau_max = p.vehicle.torque_max_nm

@@ -59,11 +59,16 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
    against k1 k2/m = 11 1/s^2 of stiffness: a horizontal damping ratio of 0.024 before the
    attitude lag, i.e. no usable loop (and lambda2 = 10 N is 8x the Mambo's total thrust, so
    the outer saturation never acts). The dataclass defaults stay the paper's values (the
-   `paper` preset); `TUNED_MAMBO` is a set that flies the Mambo (PD per unit mass of
-   4 1/s and 4 1/s^2 horizontally, zeta = 1, omega_n = 2 rad/s; 6 1/s and 9 1/s^2 vertically;
-   lambda1 = 1 m/s, lambda2 = 0.3/0.3/0.4 N (lambda2 > k2 lambda1 keeps velocity damping
-   available while the position term saturates). The law has no integral action, so it
-   leaves a steady error under a constant disturbance: that is the point of the comparison.
+   `paper` preset); `TUNED_MAMBO` (the `default` preset) is tuned the way the paper says it
+   tuned [1] ("to achieve the best possible performance"), with the same phase-margin target
+   as the UDE default (>= 40 deg with the 10 ms motor lag, the hold and one sample of sensor
+   delay): per unit mass PD of 2 zeta omega_n = 8 1/s and omega_n^2 = 25 1/s^2 horizontally
+   (omega_n = 5 rad/s, zeta = 0.8; 50 deg with the default reference model), 12 1/s and
+   36 1/s^2 vertically (omega_n = 6, zeta = 1); lambda1 = 0.5 m/s (the speed the position term
+   may ask for), lambda2 = 0.4/0.4/0.5 N (a 33 deg tilt horizontally; within the 0.58 N of
+   vertical margin), so lambda2 > k2 lambda1 keeps velocity damping available while the
+   position term saturates. The law has no integral action, so it leaves a steady error
+   under a constant disturbance: that is the point of the comparison.
 """
 
 from __future__ import annotations
@@ -117,10 +122,10 @@ class HybridParams:
 
 # A gain set that flies the Mambo (module docstring, item 7); attitude gains as printed.
 TUNED_MAMBO: dict[str, object] = {
-    "k1": [1.0, 1.0, 1.5],
-    "k2": [0.252, 0.252, 0.378],
-    "lambda1": [1.0, 1.0, 1.0],
-    "lambda2": [0.3, 0.3, 0.4],
+    "k1": [3.125, 3.125, 3.0],
+    "k2": [0.504, 0.504, 0.756],
+    "lambda1": [0.5, 0.5, 0.5],
+    "lambda2": [0.4, 0.4, 0.5],
     "delta": 0.15,
     "j_u": [0.01, 0.01, 0.02],
     "kp": [0.03, 0.03, 0.01],

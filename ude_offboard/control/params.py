@@ -136,13 +136,21 @@ class PositionUdeParams:
 
 @dataclass(frozen=True)
 class ReferenceModelParams:
-    """`reference_model`: A_m1 (1/s^2) and A_m2 (1/s) of eq (14), per body axis."""
+    """`reference_model`: A_m1 (1/s^2) and A_m2 (1/s) of eq (14), per body axis.
+
+    `a_m1`, `a_m2` shape the attitude reference while the position loop flies; the
+    `*_attitude_only` pair is used in attitude-only flight (the recovery stage of Section
+    V.C.1), where the reference starts far from q_r and should stay near the vehicle's torque
+    authority (~370 rad/s^2 roll/pitch for the Mambo) yet level it fast enough to catch a
+    toss before the ground."""
 
     a_m1: Vec3 = (2025.0, 2025.0, 25.0)
     a_m2: Vec3 = (90.0, 90.0, 10.0)
+    a_m1_attitude_only: Vec3 = (625.0, 625.0, 25.0)
+    a_m2_attitude_only: Vec3 = (50.0, 50.0, 10.0)
 
     def __post_init__(self) -> None:
-        for key in ("a_m1", "a_m2"):
+        for key in ("a_m1", "a_m2", "a_m1_attitude_only", "a_m2_attitude_only"):
             object.__setattr__(self, key, check_vec3("reference_model." + key, getattr(self, key)))
 
 

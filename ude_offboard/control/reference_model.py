@@ -12,6 +12,9 @@ Integration (semi-implicit Euler on S^3): omega_m += dt * d(omega_m), then
 q_m <- q_m (x) exp_map(omega_m, dt) (renormalized), so q_m stays a unit quaternion. The
 reported d(omega_m) is (14) evaluated at the new state, the feed-forward the attitude law of
 (31) needs. The state starts at the measured attitude and rate (Section V.C.1).
+
+Two gain sets (ReferenceModelParams): one while the position loop flies, one for attitude-only
+flight (recovery from large angles, where the reference must stay within the torque limits).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from ude_offboard.control.vec import ZERO3, Vec3
 class ReferenceModel:
     def __init__(self, params: ReferenceModelParams) -> None:
         self.params = params
+        self._a1, self._a2 = params.a_m1, params.a_m2
         self.reset()
 
     def reset(self) -> None:
@@ -39,7 +43,7 @@ class ReferenceModel:
         self.initialized = True
 
     def _domega(self, q_r: Quat, q_m: Quat, w: Vec3) -> Vec3:
-        a1, a2 = self.params.a_m1, self.params.a_m2
+        a1, a2 = self._a1, self._a2
         t0, t1, t2, t3 = qm.multiply(qm.conjugate(q_r), q_m)
         k = 2.0 * t0
         return (-a1[0] * k * t1 - a2[0] * w[0],
@@ -47,11 +51,18 @@ class ReferenceModel:
                 -a1[2] * k * t3 - a2[2] * w[2])
 
     def update(self, dt_s: float, q_r: Quat, q_meas: Quat | None = None,
-               omega_meas: Vec3 | None = None) -> tuple[Quat, Vec3, Vec3]:
+               omega_meas: Vec3 | None = None,
+               attitude_only: bool = False) -> tuple[Quat, Vec3, Vec3]:
         """Advance by dt toward q_r; returns (q_m, omega_m, d omega_m / dt).
 
         On the first call after reset (or `initialize`) the state is the measured attitude and
-        rate (if given, else identity and zero) and is not advanced."""
+        rate (if given, else identity and zero) and is not advanced. `attitude_only` selects
+        the `*_attitude_only` gains (the state carries over when the gains change)."""
+        p = self.params
+        if attitude_only:
+            self._a1, self._a2 = p.a_m1_attitude_only, p.a_m2_attitude_only
+        else:
+            self._a1, self._a2 = p.a_m1, p.a_m2
         if not self.initialized:
             self.initialize(q_meas if q_meas is not None else IDENTITY,
                             omega_meas if omega_meas is not None else ZERO3)

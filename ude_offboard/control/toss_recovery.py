@@ -27,6 +27,9 @@ Choices the paper leaves open:
   forward); each entry time (mission time) is kept in `stage_times_s`.
 - Before launch (stage 1) the reference is the measured attitude with thrust_n = 0 and
   `motors_enabled` is False.
+- In stages 3 and 4 the horizontal reference position (ignored by the "off"/"vel" axes) is
+  the measured one, so logged horizontal errors read zero until stage 5.
+- A non-finite measurement never causes a transition (stage 1 also skips the sample).
 
 Runner contract (what the loop around this mission must do):
 - while `motors_enabled` is False, command zero thrust and zero torque (motors stopped)
@@ -104,6 +107,7 @@ class TossRecovery:
         self.accel_norm_avg_m_s2: float | None = None
         self.stage_times_s: dict[int, float] = {}
         self.hold_pos_ned_m = (0.0, 0.0, -self.params.height_m)
+        self._last_pos = (0.0, 0.0, 0.0)  # last finite measured position
         self._done = False
 
     @property
@@ -152,9 +156,14 @@ class TossRecovery:
         p = self.params
         z_ref = -p.height_m
         st = self._stage
+        ok = meas.is_finite() and math.isfinite(t_s)
+        if ok:
+            self._last_pos = meas.pos_ned_m
         if st == 1:
             if self._launch_detected(t_s, meas.accel_frd_m_s2):
                 self._enter(2, t_s)
+        elif not ok:
+            pass  # no decision on a bad sample
         elif st == 2:
             roll, pitch, _ = qm.to_euler_zyx(meas.q_wxyz)
             w = meas.omega_frd_rad_s
@@ -170,6 +179,7 @@ class TossRecovery:
                 self.hold_pos_ned_m = (meas.pos_ned_m[0], meas.pos_ned_m[1], z_ref)
                 self._enter(5, t_s)
         st = self._stage
+        x, y, _ = self._last_pos
         if st == 1:
             return Reference(pos_ned_m=meas.pos_ned_m, attitude_wxyz=meas.q_wxyz, thrust_n=0.0,
                              axis_modes=("off", "off", "off"))
@@ -178,11 +188,11 @@ class TossRecovery:
                              thrust_n=self.vehicle.hover_thrust_n,
                              axis_modes=("off", "off", "off"))
         if st == 3:
-            return Reference(pos_ned_m=(meas.pos_ned_m[0], meas.pos_ned_m[1], z_ref),
-                             vel_ned_m_s=ZERO3, axis_modes=("off", "off", "pos"))
+            return Reference(pos_ned_m=(x, y, z_ref), vel_ned_m_s=ZERO3,
+                             axis_modes=("off", "off", "pos"))
         if st == 4:
-            return Reference(pos_ned_m=(meas.pos_ned_m[0], meas.pos_ned_m[1], z_ref),
-                             vel_ned_m_s=ZERO3, axis_modes=("vel", "vel", "pos"))
+            return Reference(pos_ned_m=(x, y, z_ref), vel_ned_m_s=ZERO3,
+                             axis_modes=("vel", "vel", "pos"))
         if self.hold_duration_s is not None and t_s - self.stage_times_s[5] >= self.hold_duration_s:
             self._done = True
         return Reference(pos_ned_m=self.hold_pos_ned_m, axis_modes=("pos", "pos", "pos"))

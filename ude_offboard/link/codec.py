@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ude_offboard.control.params import VehicleParams
-from ude_offboard.control.quaternion import from_euler_zyx
+from ude_offboard.control.quaternion import from_euler_zyx, qnorm
 from ude_offboard.control.types import Command, Measurement
 from ude_offboard.link.connection import mavlink
 from ude_offboard.link.profiles import VehicleProfile
@@ -190,7 +190,7 @@ def attitude_target(cmd: Command, vehicle: VehicleParams, profile: VehicleProfil
     w = cmd.omega_ref_frd_rad_s
     if not (cmd.valid and _finite(cmd.thrust_n, *q, *w)):
         return None
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    n = qnorm(q)
     if n < 1e-6:
         return None
     return mavlink.MAVLink_set_attitude_target_message(

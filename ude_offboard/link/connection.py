@@ -59,10 +59,6 @@ class ConnectionSpec:
     port: int = 0
     baud: int = DEFAULT_BAUD
 
-    @property
-    def is_server(self) -> bool:
-        return self.kind in ("udpin", "tcpin")
-
 
 def _bad(url: str, why: str) -> LinkError:
     return LinkError(f"connection string: expected {_EXAMPLES}; found {url!r} ({why})")
@@ -93,10 +89,7 @@ def parse_connection(url: str) -> ConnectionSpec:
 
     serial_dev = None
     if url.startswith("serial:"):
-        dev, _, baud = url[len("serial:"):].partition(":")
-        serial_dev, baud_s = dev, baud
-        if serial_dev.startswith("/") and ":" in baud_s:
-            raise _bad(url, "too many ':' fields")
+        serial_dev, _, baud_s = url[len("serial:"):].partition(":")
     elif url.startswith("/") or re.match(r"^COM\d+", url, re.IGNORECASE):
         serial_dev, _, baud_s = url.replace(",", ":", 1).partition(":")
     if serial_dev is not None:
@@ -199,7 +192,7 @@ class Link:
     @property
     def local_address(self) -> tuple[str, int] | None:
         """The bound (host, port) of a socket link (useful after binding port 0)."""
-        sock = getattr(self._conn, "port", None)
+        sock = getattr(self._conn, "listen", None) or getattr(self._conn, "port", None)
         if sock is None or not hasattr(sock, "getsockname"):
             return None
         host, port = sock.getsockname()[:2]
@@ -222,7 +215,10 @@ class Link:
         mav = conn.mav
         hook = self.hook
         for _ in range(self._max_drain):
-            data = conn.recv(_READ_SIZE)
+            try:
+                data = conn.recv(_READ_SIZE)
+            except OSError as exc:
+                raise LinkError(f"{self.url}: receive failed: {exc}") from exc
             msgs = mav.parse_buffer(data if data else b"")
             if msgs is None:
                 if not data:
@@ -256,17 +252,41 @@ class Link:
     def send(self, msg: Any) -> bool:
         """Pack and write one message; False (and counted) if a listener has no peer yet."""
         self._check_open()
-        conn = self._conn
-        if self.spec.kind == "udpin" and not conn.clients:
+        if not self._has_peer():
             self._dropped += 1
             return False
         try:
-            conn.mav.send(msg)
+            self._conn.mav.send(msg)
         except OSError as exc:
             raise LinkError(f"{self.url}: send failed: {exc}") from exc
         self._tx += 1
         if self.hook is not None:
             self.hook("tx", self._clock_ns(), bytes(msg.get_msgbuf()), msg)
+        return True
+
+    def write(self, frame: bytes) -> bool:
+        """Write already-framed bytes unchanged (e.g. a logged frame being resent), so the
+        original sender's ids, sequence and signature are kept. False if a listener has no
+        peer yet. The hook sees them as "tx" with msg None."""
+        self._check_open()
+        if not self._has_peer():
+            self._dropped += 1
+            return False
+        try:
+            self._conn.write(bytes(frame))
+        except OSError as exc:
+            raise LinkError(f"{self.url}: write failed: {exc}") from exc
+        self._tx += 1
+        if self.hook is not None:
+            self.hook("tx", self._clock_ns(), bytes(frame), None)
+        return True
+
+    def _has_peer(self) -> bool:
+        """A listening link can only send once a peer has shown up."""
+        if self.spec.kind == "udpin":
+            return bool(self._conn.clients)
+        if self.spec.kind == "tcpin":
+            return self._conn.port is not None
         return True
 
     def _check_open(self) -> None:
@@ -283,3 +303,8 @@ class Link:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def open_raw(url: str, **kwargs: Any) -> Link:
+    """A Link for resending recorded frames with `write(frame)` (replay --to)."""
+    return Link(url, **kwargs)

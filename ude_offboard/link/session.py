@@ -39,9 +39,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ude_offboard.control.params import VehicleParams
+from ude_offboard.control.quaternion import from_euler_zyx, to_euler_zyx
 from ude_offboard.control.types import Command
 from ude_offboard.errors import ConfigError
 from ude_offboard.link.codec import (
+    ATTITUDE_SOURCES,
     TelemetryAssembler,
     TelemetrySample,
     actuator_target,
@@ -123,6 +125,8 @@ class SessionConfig:
     heartbeat_period_s: float = 1.0
     rate_tolerance: float = 0.8         # a message at >= this x rate_hz counts as "at rate"
     request_rates: bool = True          # send SET_MESSAGE_INTERVAL in CONFIGURE
+    attitude_source: str = "ATTITUDE_QUATERNION"  # or "ATTITUDE" (Euler) where AQ is missing
+    position_max_age_s: float = 0.1     # LOCAL_POSITION_NED older than the attitude -> unusable
     stop_action: str = "land"           # "land" | "none"
     target_system: int = 0              # 0: the first autopilot that sends a HEARTBEAT
     source_system: int = DEFAULT_SOURCE_SYSTEM         # ours (must match the Link's)
@@ -130,14 +134,16 @@ class SessionConfig:
 
     def __post_init__(self) -> None:
         _check("output", self.output, self.output in OUTPUTS, f"one of {OUTPUTS}")
+        _check("attitude_source", self.attitude_source, self.attitude_source in
+               ATTITUDE_SOURCES, f"one of {ATTITUDE_SOURCES}")
         _check("arm_order", self.arm_order, self.arm_order is None or self.arm_order in
                ARM_ORDERS, f"one of {ARM_ORDERS}")
         _check("stop_action", self.stop_action, self.stop_action in STOP_ACTIONS,
                f"one of {STOP_ACTIONS}")
         _check("prestream_s", self.prestream_s, _num(self.prestream_s) and
                self.prestream_s >= 1.0, "a number >= 1.0 (PX4 needs a 1 s stream)")
-        for key in ("rate_hz", "stale_s", "retry_s", "confirm_timeout_s", "configure_timeout_s",
-                    "vehicle_timeout_s", "heartbeat_period_s"):
+        for key in ("rate_hz", "stale_s", "retry_s", "position_max_age_s", "confirm_timeout_s",
+                    "configure_timeout_s", "vehicle_timeout_s", "heartbeat_period_s"):
             v = getattr(self, key)
             _check(key, v, _num(v) and v > 0, "a number > 0")
         _check("rate_tolerance", self.rate_tolerance, _num(self.rate_tolerance) and
@@ -158,8 +164,8 @@ class _Pending:
     message: str = ""              # for "interval": the message name
     attempts: int = 0
     sent_s: float = -math.inf
-    accepted_s: float | None = None
-    in_progress: bool = False
+    accepted_s: float | None = None  # ACCEPTED or IN_PROGRESS: waiting for confirmation
+    last_result: int | None = None
 
 
 @dataclass
@@ -188,7 +194,8 @@ class OffboardSession:
             raise ConfigError("session.output", f"'attitude' ({profile.name} does not accept "
                               "SET_ACTUATOR_CONTROL_TARGET)", config.output)
         self.arm_order = config.arm_order or profile.default_arm_order
-        self.assembler = TelemetryAssembler()
+        self.assembler = TelemetryAssembler(attitude_source=config.attitude_source,
+                                            position_max_age_s=config.position_max_age_s)
         self.state = SessionState.WAIT_VEHICLE
         self.events: list[SessionEvent] = []
         self._popped = 0
@@ -362,14 +369,9 @@ class OffboardSession:
         """What to stream before ACTIVE: level at the current heading, zero rates and torque,
         and zero thrust on the ground or the hover thrust m g in the air (an air start), so
         neither arming nor the switch to offboard starts with a wound-up controller."""
-        q = sample.meas.q_wxyz
-        # heading of body x projected on the horizontal plane
-        x_n = 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3])
-        x_e = 2.0 * (q[1] * q[2] + q[0] * q[3])
-        yaw = math.atan2(x_e, x_n) if math.hypot(x_n, x_e) > 1e-6 else 0.0
+        yaw = to_euler_zyx(sample.meas.q_wxyz)[2]
         thrust = self.vehicle.hover_thrust_n if self.airborne else 0.0
-        return Command(thrust_n=thrust, q_ref_wxyz=(math.cos(0.5 * yaw), 0.0, 0.0,
-                                                    math.sin(0.5 * yaw)), valid=True)
+        return Command(thrust_n=thrust, q_ref_wxyz=from_euler_zyx(0.0, 0.0, yaw), valid=True)
 
     # ---- internals ---------------------------------------------------------------------
     def _event(self, now_s: float, kind: str, text: str) -> None:
@@ -452,6 +454,8 @@ class OffboardSession:
         self._set_state(now_s, SessionState.CONFIGURE)
         if self.config.request_rates:
             for name in self.profile.telemetry:
+                if name in ATTITUDE_SOURCES:
+                    name = self.config.attitude_source
                 spec = self.profile.message_interval_command(name, self.config.rate_hz)
                 self._queue.append(_Pending(spec, "interval", message=name))
                 self._meters[name] = _RateMeter()
@@ -466,16 +470,15 @@ class OffboardSession:
             return
         result = int(msg.result)
         name = _RESULT_NAMES.get(result, str(result))
-        if result == mavlink.MAV_RESULT_ACCEPTED:
-            if p.accepted_s is None:
-                p.accepted_s = now_s
-                self._event(now_s, EV_COMMAND, f"{p.spec.name}: {name}")
-            if p.kind in ("interval", "land"):
-                self._resolve(now_s)
-        elif result == mavlink.MAV_RESULT_IN_PROGRESS:
-            p.in_progress = True
-        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
+        if result != p.last_result:  # PX4 acks some commands twice
             self._event(now_s, EV_COMMAND, f"{p.spec.name}: {name} (attempt {p.attempts})")
+        p.last_result = result
+        if result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
+            if p.accepted_s is None:  # no resend while confirming, up to confirm_timeout_s
+                p.accepted_s = now_s
+            if result == mavlink.MAV_RESULT_ACCEPTED and p.kind in ("interval", "land"):
+                self._resolve(now_s)
+        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
             p.sent_s = now_s  # retry after retry_s, if attempts remain
         else:
             self._fail_command(now_s, p, name)
@@ -492,7 +495,7 @@ class OffboardSession:
                 return
             due = True  # accepted but never confirmed: unanswered
         else:
-            due = not p.in_progress and now_s - p.sent_s >= cfg.retry_s
+            due = now_s - p.sent_s >= cfg.retry_s
         if not due:
             return
         if p.attempts >= cfg.max_attempts:
@@ -502,6 +505,7 @@ class OffboardSession:
         p.attempts += 1
         p.sent_s = now_s
         p.accepted_s = None
+        p.last_result = None
         vid = self.vehicle_id
         assert vid is not None
         out.append(mavlink.MAVLink_command_long_message(

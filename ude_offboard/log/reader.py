@@ -3,7 +3,8 @@
 The file is read front to back with mcap's non-seeking StreamReader (the summary section is
 not needed), through a wrapper that turns a short read into the end of the stream, so a record
 cut anywhere (header, metadata, a chunk, the summary, the closing magic) is dropped whole and
-never decoded half. Every message of every complete chunk is recovered; the result says
+never decoded half. Chunks are broken up here with their CRC checked, so a damaged chunk is
+skipped and reading goes on. Every message of every intact chunk is recovered; the result says
 whether the file was complete, how many messages were recovered and where reading stopped.
 A file that does not start with the MCAP magic raises LogError.
 

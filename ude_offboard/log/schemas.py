@@ -5,20 +5,27 @@ definitions (the message class carries field names, C types, array lengths and u
 
 - integer fields -> ``integer`` with the C type's range, ``char[N]`` -> ``string`` (pymavlink
   decodes it up to the first NUL), other arrays -> ``array`` of exactly N items,
-- ``float``/``double`` -> ``number`` or ``null`` (see non-finite floats below),
+- ``float``/``double`` -> ``number`` (not required: see non-finite floats below),
 - ``header`` -> ``{"msgid", "sysid", "compid", "seq"}`` of the frame. The header is nested
   because MAVLink messages have fields named ``seq`` (MISSION_ITEM, ...); no MAVLink message has
   a field named ``header``.
 
-Non-finite floats: JSON has no NaN or infinity. Every non-finite float is written as ``null``
-and its value is recorded in the top-level object ``"nonfinite"``, which maps the field's path
-to ``"NaN"``, ``"Infinity"`` or ``"-Infinity"``. Paths join object keys with ``.`` and array
-indices with ``[i]``: ``{"q": [1.0, null], "nonfinite": {"q[1]": "NaN"}}``. ``decode_json``
-restores the floats. The raw topics keep every frame's exact bytes anyway, so a replay
-rebuilds the exact frame from ``/mavlink/raw/*``, not from the JSON.
+Every schema uses one plain type per property, objects with ``properties`` and arrays with
+typed ``items``: the subset Foxglove's JSON Schema parser accepts (it rejects ``"type": [...]``
+and ``null``), so Foxglove can plot every field.
+
+Non-finite floats: JSON has no NaN or infinity. A field whose value is, or is an array
+containing, a non-finite float is left out of the object, and the top-level object
+``"nonfinite"`` gives its value with each non-finite number written as the string ``"NaN"``,
+``"Infinity"`` or ``"-Infinity"``. Keys of nested objects are joined with ``.``:
+``{"q1": 1.0, "nonfinite": {"body_roll_rate": "NaN", "ctl.q": [1.0, "NaN", 0.0, 0.0]}}``.
+Messages stay valid against their schemas (float fields are not required) and Foxglove shows
+a gap. ``decode_json`` puts the floats back. The raw topics keep every frame's exact bytes
+anyway, so a replay rebuilds the exact frame from ``/mavlink/raw/*``, not from the JSON.
 
 The controller state (``/ude/state``) is a caller-defined mapping; its schema is derived from
-the first record (types only, no required keys, extra keys allowed).
+the first record (types only, no required keys, extra keys allowed; keys whose first value
+gives no Foxglove-usable type, such as None or a list of lists, are left undeclared).
 """
 
 from __future__ import annotations
@@ -44,8 +51,9 @@ _INT_RANGES: dict[str, tuple[int, int]] = {
 
 _NONFINITE_SCHEMA: dict[str, Any] = {
     "type": "object",
-    "description": "non-finite floats written as null: field path -> NaN | Infinity | -Infinity",
-    "additionalProperties": {"type": "string", "enum": ["NaN", "Infinity", "-Infinity"]},
+    "description": "fields left out because they hold non-finite floats: path -> value with "
+    "NaN | Infinity | -Infinity as strings",
+    "properties": {},
 }
 
 _HEADER_SCHEMA: dict[str, Any] = {
@@ -61,9 +69,13 @@ _HEADER_SCHEMA: dict[str, Any] = {
 }
 
 
+def _is_float_type(ctype: str) -> bool:
+    return ctype in ("float", "double")
+
+
 def _scalar_schema(ctype: str) -> dict[str, Any]:
-    if ctype in ("float", "double"):
-        return {"type": ["number", "null"]}
+    if _is_float_type(ctype):
+        return {"type": "number"}
     for name, (lo, hi) in _INT_RANGES.items():
         # pymavlink spells HEARTBEAT.mavlink_version "uint8_t_mavlink_version" in some versions
         if ctype == name or ctype.startswith(name + "_"):
@@ -76,12 +88,12 @@ def _scalar_schema(ctype: str) -> dict[str, Any]:
 def mavlink_json_schema(msg_class: type) -> dict[str, Any]:
     """JSON Schema (draft 2020-12) of one MAVLink message type, from its pymavlink class."""
     properties: dict[str, Any] = {HEADER_KEY: _HEADER_SCHEMA}
-    names: list[str] = list(msg_class.fieldnames)
+    required = [HEADER_KEY]
     units: dict[str, str] = getattr(msg_class, "fieldunits_by_name", {}) or {}
     enums: dict[str, str] = getattr(msg_class, "fieldenums_by_name", {}) or {}
     # pymavlink lists fieldtypes in declaration order but array_lengths in wire order
     lengths = dict(zip(msg_class.ordered_fieldnames, msg_class.array_lengths, strict=True))
-    for name, ctype in zip(names, msg_class.fieldtypes, strict=True):
+    for name, ctype in zip(msg_class.fieldnames, msg_class.fieldtypes, strict=True):
         length = lengths[name]
         if length and ctype == "char":
             prop: dict[str, Any] = {"type": "string", "maxLength": length}
@@ -99,6 +111,10 @@ def mavlink_json_schema(msg_class: type) -> dict[str, Any]:
             notes.append(f"unit {units[name]}")
         if name in enums:
             notes.append(f"enum {enums[name]}")
+        if _is_float_type(ctype):
+            notes.append("absent when non-finite (see nonfinite)")
+        else:
+            required.append(name)
         prop["description"] = ", ".join(notes)
         properties[name] = prop
     properties[NONFINITE_KEY] = _NONFINITE_SCHEMA
@@ -108,7 +124,7 @@ def mavlink_json_schema(msg_class: type) -> dict[str, Any]:
         "description": f"MAVLink {msg_class.msgname} (id {msg_class.id}), decoded by pymavlink",
         "type": "object",
         "properties": properties,
-        "required": [HEADER_KEY, *names],
+        "required": required,
         "additionalProperties": False,
     }
 
@@ -139,29 +155,50 @@ def _nonfinite_name(x: float) -> str:
     return "Infinity" if x > 0 else "-Infinity"
 
 
-def _sanitize(value: Any, path: str, found: dict[str, str]) -> Any:
+def _has_nonfinite(value: Any) -> bool:
     if isinstance(value, float):
-        if math.isfinite(value):
-            return value
-        found[path] = _nonfinite_name(value)
-        return None
-    if isinstance(value, Mapping):
-        return {k: _sanitize(v, f"{path}.{k}" if path else str(k), found) for k, v in value.items()}
+        return not math.isfinite(value)
     if isinstance(value, list | tuple):
-        return [_sanitize(v, f"{path}[{i}]", found) for i, v in enumerate(value)]
+        return any(_has_nonfinite(v) for v in value)
+    if isinstance(value, Mapping):
+        return any(_has_nonfinite(v) for v in value.values())
+    return False
+
+
+def _marked(value: Any) -> Any:
+    """The value with every non-finite float replaced by its name."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return _nonfinite_name(value)
+    if isinstance(value, list | tuple):
+        return [_marked(v) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _marked(v) for k, v in value.items()}
     return value
+
+
+def _sanitize(obj: Mapping[str, Any], prefix: str, found: dict[str, Any]) -> dict[str, Any]:
+    clean: dict[str, Any] = {}
+    for key, value in obj.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            clean[key] = _sanitize(value, path + ".", found)
+        elif _has_nonfinite(value):
+            found[path] = _marked(value)
+        else:
+            clean[key] = value
+    return clean
 
 
 _DUMPS = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
 
 def encode_json(obj: Mapping[str, Any]) -> bytes:
-    """Compact JSON bytes of ``obj``; non-finite floats become null + the "nonfinite" map."""
+    """Compact standard JSON of ``obj``; non-finite floats are moved to the "nonfinite" map."""
     try:
         return _DUMPS(obj).encode()
     except ValueError:
         pass
-    found: dict[str, str] = {}
+    found: dict[str, Any] = {}
     clean = _sanitize(obj, "", found)
     clean[NONFINITE_KEY] = found
     return _DUMPS(clean).encode()
@@ -170,32 +207,28 @@ def encode_json(obj: Mapping[str, Any]) -> bytes:
 _NONFINITE_VALUES = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}
 
 
-def _parse_path(path: str) -> list[str | int]:
-    parts: list[str | int] = []
-    for dotted in path.split("."):
-        name, _, rest = dotted.partition("[")
-        if name:
-            parts.append(name)
-        if rest:
-            for index in ("[" + rest).split("[")[1:]:
-                parts.append(int(index.rstrip("]")))
-    return parts
+def _unmarked(value: Any) -> Any:
+    if isinstance(value, str):
+        return _NONFINITE_VALUES.get(value, value)
+    if isinstance(value, list):
+        return [_unmarked(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _unmarked(v) for k, v in value.items()}
+    return value
 
 
 def restore_nonfinite(obj: dict[str, Any]) -> dict[str, Any]:
-    """Put the non-finite floats listed in ``obj["nonfinite"]`` back in place (in place)."""
+    """Put the fields listed in ``obj["nonfinite"]`` back, as floats (in place)."""
     found = obj.pop(NONFINITE_KEY, None)
-    if not found:
+    if not isinstance(found, dict):
         return obj
-    for path, name in found.items():
-        parts = _parse_path(path)
+    for path, value in found.items():
+        *parents, key = path.split(".")
         target: Any = obj
-        try:
-            for part in parts[:-1]:
-                target = target[part]
-            target[parts[-1]] = _NONFINITE_VALUES[name]
-        except (KeyError, IndexError, TypeError, ValueError):
-            continue
+        for part in parents:
+            target = target.setdefault(part, {}) if isinstance(target, dict) else None
+        if isinstance(target, dict):
+            target[key] = _unmarked(value)
     return obj
 
 
@@ -207,33 +240,39 @@ def decode_json(data: bytes) -> Any:
     return obj
 
 
-def _value_schema(value: Any) -> dict[str, Any]:
+def _value_schema(value: Any) -> dict[str, Any] | None:
+    """Schema of a value, or None when Foxglove's parser has no type for it."""
     if isinstance(value, bool):
         return {"type": "boolean"}
     if isinstance(value, int | float):
-        return {"type": ["number", "null"]}
+        return {"type": "number"}
     if isinstance(value, str):
         return {"type": "string"}
     if isinstance(value, Mapping):
-        return {
-            "type": "object",
-            "properties": {str(k): _value_schema(v) for k, v in value.items()},
-        }
-    if isinstance(value, list | tuple):
-        if value and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
-            return {"type": "array", "items": {"type": ["number", "null"]}}
-        return {"type": "array"}
-    return {}
+        props = {}
+        for k, v in value.items():
+            sub = _value_schema(v)
+            if sub is not None:
+                props[str(k)] = sub
+        return {"type": "object", "properties": props}
+    if isinstance(value, list | tuple) and value:
+        item = _value_schema(value[0])
+        if item is None or item["type"] == "array":
+            return None  # arrays of arrays have no Foxglove type
+        if all(_value_schema(v) == item for v in value[1:]):
+            return {"type": "array", "items": item}
+    return None
 
 
 def state_json_schema(first: Mapping[str, Any], title: str = "ude.State") -> dict[str, Any]:
     """JSON Schema of a state mapping, derived from its first record (types only)."""
-    schema = _value_schema(first)
+    schema = _value_schema(first) or {"type": "object", "properties": {}}
     schema["properties"][NONFINITE_KEY] = _NONFINITE_SCHEMA
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": title,
-        "description": "controller internals per control step (keys defined by the runner)",
+        "description": "controller internals per control step (keys defined by the runner); "
+        "numbers are absent when non-finite (see nonfinite)",
         **schema,
     }
 

@@ -37,11 +37,12 @@ Crash safety: the chunk in progress is closed and written, and the file flushed,
 ``flush_interval_s`` (default 0.5 s) has passed since the last flush in either the wall clock
 (monotonic) or the log times. A flush costs about 1 ms (chunk compression and message index),
 so it runs at the end-of-tick writes (``write_state``, ``write_pose``, ``write_event``), which
-the runner makes after sending the setpoint, and not between receiving telemetry and sending;
-``write_frame`` flushes only once 1.5 x ``flush_interval_s`` has passed (logs without state
-records). A SIGKILL therefore loses at most the last ~0.5 s (~0.75 s for frame-only logs); the
-reader recovers every complete chunk of a truncated file. The check runs on writes, so an idle
-writer keeps its last data buffered: call ``flush()`` when the loop pauses.
+the runner makes after sending the setpoint, and not between receiving telemetry and sending.
+``write_frame`` only queues the frame (encoded at the next end-of-tick write) and flushes only
+once 1.5 x ``flush_interval_s`` has passed (logs without state records). A SIGKILL therefore
+loses at most the last ~0.5 s (~0.75 s for frame-only logs); the reader recovers every complete
+chunk of a truncated file. The check runs on writes, so an idle writer keeps its last data
+buffered: call ``flush()`` when the loop pauses.
 """
 
 from __future__ import annotations
@@ -94,6 +95,11 @@ def _vehicle_time_ns(msg: Any) -> int | None:
     if isinstance(t, int):
         return t * 1_000_000
     return None
+
+
+def _check_time(t_ns: object) -> None:
+    if not isinstance(t_ns, int) or isinstance(t_ns, bool) or not 0 <= t_ns < 2**64:
+        raise LogError(f"time: expected int nanoseconds in [0, 2**64), found {t_ns!r}")
 
 
 def _pymavlink_version() -> str:
@@ -178,8 +184,8 @@ class FlightLogWriter:
                     "mcap_version": mcap_version,
                     "mavlink_dialect": dialect,
                     "raw_encoding": "mavlink: exact MAVLink v1/v2 wire frame bytes",
-                    "nonfinite_encoding": "null, plus top-level 'nonfinite': "
-                    "{path: NaN|Infinity|-Infinity}",
+                    "nonfinite_encoding": "field left out; top-level 'nonfinite' maps its "
+                    "path to its value with NaN|Infinity|-Infinity as strings",
                     "publish_time": "vehicle time (time_usec or time_boot_ms, ns since boot) "
                     "where the message has one, else log time",
                 },
@@ -256,6 +262,9 @@ class FlightLogWriter:
         """
         if direction not in RAW_TOPIC:
             raise LogError(f"direction: expected 'rx' or 'tx', found {direction!r}")
+        _check_time(log_time_ns)
+        if publish_time_ns is not None:
+            _check_time(publish_time_ns)
         data = bytes(frame)
         with self._lock:
             self._check_open()
@@ -432,6 +441,9 @@ class FlightLogWriter:
         obj: Mapping[str, Any],
         publish_time_ns: int | None,
     ) -> None:
+        _check_time(log_time_ns)
+        if publish_time_ns is not None:
+            _check_time(publish_time_ns)
         self._drain()
         try:
             payload = schemas.encode_json(obj)

@@ -1,4 +1,4 @@
-"""Helpers for the log tests: real MAVLink frames and a small JSON Schema checker."""
+"""Shared code for the log tests: real MAVLink frames and a small JSON Schema checker."""
 
 from __future__ import annotations
 
@@ -84,7 +84,6 @@ def write_flight(path: str, ticks: int, flush_interval_s: float = 0.5) -> None:
 
 
 # -- a small JSON Schema checker (the subset the log's schemas use) ---------------------------
-_TYPES = {"object", "array", "string", "number", "integer", "boolean", "null"}
 _KEYWORDS = {
     "$schema", "$comment", "title", "description", "type", "properties", "required",
     "additionalProperties", "items", "minItems", "maxItems", "minimum", "maximum",
@@ -92,23 +91,33 @@ _KEYWORDS = {
 }  # fmt: skip
 
 
+_FOXGLOVE_TYPES = {"boolean", "string", "number", "integer", "object", "array"}
+
+
 def check_schema(schema: Any, path: str = "#") -> None:
-    """Raise AssertionError unless ``schema`` is a well-formed schema of the subset."""
+    """Raise AssertionError unless ``schema`` is a well-formed schema of the subset, and one
+    Foxglove's JSON Schema parser accepts (mcap typescript/support parseJsonSchema.ts): one
+    plain type per property, objects with properties, arrays with items of a scalar or object
+    type."""
     assert isinstance(schema, dict), f"{path}: schema must be an object"
     unknown = set(schema) - _KEYWORDS
     assert not unknown, f"{path}: unknown keywords {unknown}"
-    if "type" in schema:
-        types = schema["type"] if isinstance(schema["type"], list) else [schema["type"]]
-        assert types and all(t in _TYPES for t in types), f"{path}: bad type {schema['type']}"
-    for name, sub in schema.get("properties", {}).items():
-        check_schema(sub, f"{path}/properties/{name}")
+    t = schema.get("type")
+    assert isinstance(t, str) and t in _FOXGLOVE_TYPES, f"{path}: type {t!r} (Foxglove)"
+    if t == "object":
+        assert isinstance(schema.get("properties"), dict), f"{path}: object without properties"
+        for name, sub in schema["properties"].items():
+            check_schema(sub, f"{path}/properties/{name}")
+    if t == "array":
+        assert "items" in schema, f"{path}: array without items"
+        check_schema(schema["items"], f"{path}/items")
+        assert schema["items"]["type"] != "array", f"{path}: arrays of arrays (Foxglove)"
     if "required" in schema:
         assert isinstance(schema["required"], list)
         assert all(isinstance(r, str) for r in schema["required"])
+        assert set(schema["required"]) <= set(schema.get("properties", {})), path
     if isinstance(schema.get("additionalProperties"), dict):
         check_schema(schema["additionalProperties"], f"{path}/additionalProperties")
-    if "items" in schema:
-        check_schema(schema["items"], f"{path}/items")
     for key in ("minItems", "maxItems", "maxLength"):
         if key in schema:
             assert isinstance(schema[key], int) and schema[key] >= 0

@@ -1,0 +1,64 @@
+"""replay --rerun reproduces every logged command; a cut log still reports and replays."""
+
+from __future__ import annotations
+
+import random
+
+import pytest
+
+from ude_offboard.cli import main
+from ude_offboard.log import read_log
+from ude_offboard.replay import rerun
+from ude_offboard.report_cli import report_from_log
+
+
+@pytest.mark.parametrize("fixture", ["case2_actuator", "case2_attitude"])
+def test_rerun_reproduces_every_command(fixture: str, request) -> None:
+    log, res, _ = request.getfixturevalue(fixture)
+    out = rerun(str(log))
+    assert out.ok, out.mismatches
+    assert out.compared == res.active_steps
+    assert out.frames_compared == out.compared  # every active step sent a setpoint
+
+
+def test_rerun_detects_a_changed_controller(case2_actuator, tmp_path) -> None:
+    """Rewrite the log's config with another gain: the rerun must disagree (exit 1)."""
+    from ude_offboard.log import FlightLogWriter
+
+    log, _, _ = case2_actuator
+    contents = read_log(str(log))
+    config = contents.metadata_json("config")
+    config["attitude"]["c2"] = [x * 1.01 for x in config["attitude"]["c2"]]
+    forged = tmp_path / "forged.mcap"
+    with FlightLogWriter(str(forged), json_metadata={
+        "config": config, "flight": contents.metadata_json("flight")}) as w:
+        for m in contents.messages("/mavlink/raw/rx"):
+            w.write_frame("rx", m.log_time_ns, m.data)
+        for m in contents.messages("/mavlink/raw/tx"):
+            w.write_frame("tx", m.log_time_ns, m.data)
+        for m in contents.messages("/ude/state"):
+            w.write_state(m.log_time_ns, m.value)
+    out = rerun(str(forged))
+    assert not out.ok and out.mismatch_count > 0
+    assert main(["replay", str(forged), "--rerun"]) == 1
+
+
+def test_cut_log_still_reports_and_replays(case2_actuator, tmp_path, capsys) -> None:
+    log, _, _ = case2_actuator
+    data = log.read_bytes()
+    rng = random.Random(7)
+    # Past the metadata, so the controller can be rebuilt; then any byte at all.
+    for cut in sorted(rng.randrange(len(data) // 4, len(data) - 1) for _ in range(3)):
+        part = tmp_path / f"cut_{cut}.mcap"
+        part.write_bytes(data[:cut])
+        rep = report_from_log(str(part))
+        assert "recovered" in rep.recovered_note
+        assert rep.samples > 0
+        out = rerun(str(part))
+        assert out.truncated and out.recovered_messages > 0
+        assert out.ok, out.mismatches
+        assert main(["replay", str(part), "--rerun"]) == 0
+        printed = capsys.readouterr().out
+        assert "log truncated: recovered" in printed
+        assert main(["report", str(part)]) == 0
+        assert "recovered" in capsys.readouterr().out
