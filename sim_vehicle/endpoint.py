@@ -47,6 +47,9 @@ from ude_offboard.control import quaternion as qm
 from ude_offboard.control.params import VehicleParams
 
 SYSID, COMPID = 1, 1
+_crc16 = getattr(mavlink2, "mcrf4xx", None)  # fastcrc's X.25 CRC, if installed
+_SAT_STRUCT = struct.Struct("<I4fffffBBB3f")  # SET_ATTITUDE_TARGET + thrust_body extension
+_SAT_CRC_EXTRA = bytes((mavlink2.MAVLink_set_attitude_target_message.crc_extra,))
 # PX4 SITL's default home (Zurich), the fixed origin of GLOBAL_POSITION_INT.
 ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M = 47.397742, 8.545594, 488.0
 EARTH_RADIUS_M = 6371000.0
@@ -79,6 +82,7 @@ DEFAULT_INTERVALS_US: dict[int, int | None] = {
     31: None,  # ATTITUDE_QUATERNION (last of the tick)
 }
 TICK_MESSAGES = (105, 32, 31)
+MAX_DATAGRAM = 1400  # bytes: frames are packed into datagrams up to this size
 REQUESTABLE = set(DEFAULT_INTERVALS_US) | {148, 300}
 
 COUNTER_NAMES = (
@@ -191,6 +195,7 @@ class SimVehicle:
         self._mav.robust_parsing = False
         self._rx = mavlink2.MAVLink(None)
         self._peers: list[tuple[str, int]] = []
+        self._tx: list[bytes] = []
         self._last_reject_text_t = -1e9
         self._rejects_since_text = 0
         self._sp_window: list[int] = []
@@ -242,7 +247,14 @@ class SimVehicle:
         return self._error
 
     def snapshot(self) -> VehicleSnapshot:
-        return self._snapshot
+        """The state at the end of the last tick (built on demand, consistent)."""
+        s = self._snapshot
+        if s is None:
+            with self._lock:
+                s = self._snapshot
+                if s is None:
+                    s = self._snapshot = self._make_snapshot()
+        return s
 
     def counters(self) -> dict[str, int]:
         with self._lock:
@@ -261,7 +273,7 @@ class SimVehicle:
         """Wall-clock wait until `pred(snapshot)`; the snapshot, or None on timeout."""
         end = time.monotonic() + timeout_s
         while True:
-            s = self._snapshot
+            s = self.snapshot()
             if pred(s):
                 return s
             if time.monotonic() >= end or not self.running:
@@ -270,7 +282,7 @@ class SimVehicle:
 
     def run_for(self, sim_seconds: float, timeout_s: float | None = None) -> VehicleSnapshot:
         """Block until `sim_seconds` more of vehicle time have passed (thread must run)."""
-        t_end = self._snapshot.t_s + sim_seconds
+        t_end = self.snapshot().t_s + sim_seconds
         limit = timeout_s if timeout_s is not None else 60.0 + 10.0 * sim_seconds
         s = self.wait_until(lambda s: s.t_s >= t_end - 1e-9, limit)
         if s is None:
@@ -278,7 +290,7 @@ class SimVehicle:
         return s
 
     def status_line(self) -> str:
-        s = self._snapshot
+        s = self.snapshot()
         c = self.counters()
         p = s.pos_ned_m
         return (f"t={s.t_s:7.2f}s {s.mode:<12} {'ARMED' if s.armed else 'disarmed':<8} "
@@ -351,8 +363,8 @@ class SimVehicle:
     def _receive(self, timeout_s: float, stop_at_setpoint: bool) -> None:
         """Wait up to timeout_s for datagrams and handle them; with stop_at_setpoint, return
         right after the datagram that carried an accepted setpoint."""
-        try:
-            r, _, _ = select.select([self._sock], [], [], max(timeout_s, 0.0))
+        try:  # in slices, so that stop() is noticed promptly
+            r, _, _ = select.select([self._sock], [], [], min(max(timeout_s, 0.0), 0.05))
         except (OSError, ValueError):
             return
         if not r:
@@ -375,6 +387,7 @@ class SimVehicle:
         out = ap_.update(self.t_us * 1e-6, self.dt_s, s, self.plant.landed, self.plant.held)
         self._output = out
         self._flush_events()
+        self._flush()
         self.plant.step(self.dt_s, out.thrust_n, out.torque_frd_nm)
         self.tick += 1
         self.t_us = self.tick * self.period_us
@@ -384,9 +397,9 @@ class SimVehicle:
             self._sp_rate_hz = (n - self._sp_count_at_s) * 1e6 / (self.t_us - self._sp_rate_mark_us)
             self._sp_count_at_s = n
             self._sp_rate_mark_us = self.t_us
-        self._snapshot = self._make_snapshot()
+        self._snapshot = None
         if self.on_tick is not None:
-            self.on_tick(self._snapshot)
+            self.on_tick(self.snapshot())
 
     def _make_snapshot(self) -> VehicleSnapshot:
         ap_ = self.autopilot
@@ -403,19 +416,53 @@ class SimVehicle:
 
     # ---- sending -----------------------------------------------------------------------
     def _send(self, msg) -> None:
+        """Queue one frame; `_flush()` sends the queue (PX4 also packs several frames into
+        one UDP datagram)."""
         try:
-            buf = msg.pack(self._mav)
-        except Exception:
+            self._tx.append(msg.pack(self._mav))
+        except Exception:  # a value that does not fit its field
             self._counters["tx_errors"] += 1
+
+    def _send_fast(self, cls, values: tuple) -> None:
+        """Queue a frame packed directly (the per-tick messages): byte-for-byte what
+        `cls(*fields).pack(mav)` gives, MAVLink 2 with the payload's trailing zeros trimmed."""
+        payload = cls.unpacker.pack(*values)
+        n = len(payload)
+        while n > 1 and payload[n - 1] == 0:
+            n -= 1
+        mav = self._mav
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        mid = cls.id
+        body = bytes((n, 0, 0, seq, SYSID, COMPID, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16)) \
+            + payload[:n]
+        crc = _crc16(body + bytes((cls.crc_extra,)), 0xFFFF)
+        self._tx.append(b"\xfd" + body + bytes((crc & 0xFF, crc >> 8)))
+
+    def _flush(self) -> None:
+        frames, self._tx = self._tx, []
+        if not frames:
             return
+        chunks: list[bytes] = []
+        cur: list[bytes] = []
+        size = 0
+        for f in frames:
+            if cur and size + len(f) > MAX_DATAGRAM:
+                chunks.append(b"".join(cur))
+                cur, size = [], 0
+            cur.append(f)
+            size += len(f)
+        chunks.append(b"".join(cur))
+        c = self._counters
         for peer in self._peers:
-            try:
-                self._sock.sendto(buf, peer)
-            except OSError:
-                self._counters["tx_errors"] += 1
-                continue
-            self._counters["tx_frames"] += 1
-            self._counters["tx_bytes"] += len(buf)
+            for chunk in chunks:
+                try:
+                    self._sock.sendto(chunk, peer)
+                except OSError:
+                    c["tx_errors"] += 1
+                    continue
+                c["tx_bytes"] += len(chunk)
+            c["tx_frames"] += len(frames)
 
     def _send_tick_telemetry(self) -> None:
         t = self.t_us
@@ -435,7 +482,8 @@ class SimVehicle:
                 tick_ids.append(mid)
         for mid in TICK_MESSAGES:
             if mid in tick_ids:
-                self._send_stream(mid)
+                self._send_tick_message(mid)
+        self._flush()
 
     def _send_stream(self, mid: int) -> None:
         builder = self._builder_map.get(mid)
@@ -511,6 +559,24 @@ class SimVehicle:
         return mavlink2.MAVLink_local_position_ned_message(
             self._ms, p[0], p[1], p[2], v[0], v[1], v[2])
 
+    def _send_tick_message(self, mid: int) -> None:
+        """The per-tick trio, packed directly when the fast CRC is available."""
+        if _crc16 is None:
+            self._send_stream(mid)
+            return
+        s = self.plant.sensors()
+        if mid == 31:
+            q, w = s.q_wxyz, s.omega_frd_rad_s
+            self._send_fast(mavlink2.MAVLink_attitude_quaternion_message,
+                            (self._ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2],
+                             0.0, 0.0, 0.0, 0.0))
+        elif mid == 32:
+            p, v = s.pos_ned_m, s.vel_ned_m_s
+            self._send_fast(mavlink2.MAVLink_local_position_ned_message,
+                            (self._ms, p[0], p[1], p[2], v[0], v[1], v[2]))
+        else:
+            self._send_fast(mavlink2.MAVLink_highres_imu_message, self._highres_imu_fields())
+
     def _global_position(self):
         s = self._sample()
         p, v = s.pos_ned_m, s.vel_ned_m_s
@@ -547,15 +613,17 @@ class SimVehicle:
             self._ms, a.sp_type_mask if a.nav == ap.OFFBOARD else 0, q, r[0], r[1], r[2],
             a.target_thrust_norm)
 
-    def _highres_imu(self):
+    def _highres_imu_fields(self) -> tuple:
         s = self._sample()
         f, w = s.accel_frd_m_s2, s.omega_frd_rad_s
         mag = qm.rotate_inverse(s.q_wxyz, (0.21, 0.015, 0.43))  # gauss, NED field at the origin
         alt = ORIGIN_ALT_M - s.pos_ned_m[2]
         press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        return mavlink2.MAVLink_highres_imu_message(
-            self.t_us, f[0], f[1], f[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0,
-            alt, 25.0, 0x1FFF, 0)
+        return (self.t_us, f[0], f[1], f[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press,
+                0.0, alt, 25.0, 0x1FFF, 0)
+
+    def _highres_imu(self):
+        return mavlink2.MAVLink_highres_imu_message(*self._highres_imu_fields())
 
     def _home_position(self):
         return mavlink2.MAVLink_home_position_message(
@@ -580,6 +648,8 @@ class SimVehicle:
     # ---- receiving ---------------------------------------------------------------------
     def handle_datagram(self, data: bytes, addr: tuple[str, int] | None = None) -> None:
         """Parse one datagram on a fresh parser state and act on every frame in it."""
+        if _crc16 is not None and self._fast_setpoint(data, addr):
+            return
         c = self._counters
         c["rx_datagrams"] += 1
         rx = self._rx
@@ -607,6 +677,35 @@ class SimVehicle:
             except Exception:  # a field no handler anticipated: drop the message, keep flying
                 c["rx_handler_errors"] += 1
         self._flush_events()
+        self._flush()
+
+    def _fast_setpoint(self, data: bytes, addr) -> bool:
+        """The hot path of lockstep: a datagram that is exactly one unsigned MAVLink 2
+        SET_ATTITUDE_TARGET frame with a good CRC is decoded with struct (the same fields,
+        checks and counters as the general path); anything else returns False."""
+        n = len(data) - 12
+        if n < 1 or n > 51 or data[0] != 0xFD or data[1] != n or data[2] != 0 \
+                or data[7] != 82 or data[8] != 0 or data[9] != 0:
+            return False
+        if _crc16(data[1:-2] + _SAT_CRC_EXTRA, 0xFFFF) != data[-2] | (data[-1] << 8):
+            return False
+        payload = data[10:-2].ljust(51, b"\0")
+        (_, q0, q1, q2, q3, rr, pr, yr, thrust, ts, tc, mask, tb0, tb1, tb2) = \
+            _SAT_STRUCT.unpack(payload)
+        c = self._counters
+        c["rx_datagrams"] += 1
+        c["rx_frames"] += 1
+        if addr is not None and self.spec.kind == "udpin" and addr not in self._peers:
+            self._peers.append(addr)
+            del self._peers[:-8]
+        if ts not in (0, SYSID) or tc not in (0, COMPID):
+            c["rx_not_for_us"] += 1
+        else:
+            self._setpoint_result(self.autopilot.on_attitude_target(
+                self._t_s(), mask, (q0, q1, q2, q3), (rr, pr, yr), thrust, (tb0, tb1, tb2)))
+        self._flush_events()
+        self._flush()
+        return True
 
     def _for_us(self, m, comp: bool = True) -> bool:
         ts = getattr(m, "target_system", 0)

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 from ude_offboard.control import Cascade
 from ude_offboard.control.params import params_from_dict
 from ude_offboard.errors import LinkError, LogError
-from ude_offboard.link import get_profile
-from ude_offboard.link.codec import TelemetryAssembler, actuator_target, attitude_target
+from ude_offboard.link import OffboardSession, SessionConfig, get_profile
+from ude_offboard.link.codec import actuator_target, attitude_target
 from ude_offboard.link.connection import mavlink
 from ude_offboard.log import read_log
 
@@ -97,11 +97,13 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
     records = [m.value for m in contents.messages("/ude/state") if m.value is not None]
     logged_tx = _logged_setpoints(contents)
     profile = get_profile(spec.profile)
-    assembler = TelemetryAssembler()
+    # The live session only takes the vehicle's own messages, after its first HEARTBEAT:
+    # feed the same filter (it sends nothing and reads no clock).
+    session = OffboardSession(profile, params.vehicle, SessionConfig(output=spec.output))
     k = 0
     activated = False
     for _, msg in contents.mavlink("rx"):
-        sample = assembler.feed(msg)
+        sample = session.on_message(msg, 0.0)
         if sample is None:
             continue
         if k >= len(records):

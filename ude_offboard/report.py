@@ -91,7 +91,8 @@ def build_report(
     q = [r["q_wxyz"] for r in sel]
     e_qm = euler_errors_deg(q, [r["q_m_wxyz"] for r in sel])
     e_qr = euler_errors_deg(q, [r["q_r_wxyz"] for r in sel])
-    lat = np.array([r["latency_s"] for r in sel if r.get("latency_s") is not None], dtype=float)
+    lat = np.array([r.get("latency_s") for r in sel if r.get("sent")], dtype=float)
+    lat = lat[np.isfinite(lat)]
     times = sorted(t for t in setpoint_times_s if t0 <= t <= t1)
     rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 else 0.0
     stages: dict[str, float] = {}

@@ -208,7 +208,9 @@ class Runner:
         self._send(out)
         sent_ns = time.time_ns()
         rx_ns = self._rx_ns.get(id(msg))
-        latency = (sent_ns - rx_ns) * 1e-9 if (out and rx_ns is not None) else None
+        # NaN, not None, when nothing was sent: the log's schema is derived from the first
+        # record and keeps the field numeric for plotting tools.
+        latency = (sent_ns - rx_ns) * 1e-9 if (out and rx_ns is not None) else math.nan
         if out:
             self._sent_times.append(sample.t_s)
         if active and not self.stop_requested.is_set() and t_m >= self.plan_s:
@@ -219,7 +221,7 @@ class Runner:
         self._print_status(sample, meas, ref, active, now)
 
     def _log_step(self, sample: Any, meas: Measurement, ref: Any, cmd: Command, active: bool,
-                  t_m: float, sent: bool, latency: float | None) -> None:
+                  t_m: float, sent: bool, latency: float) -> None:
         if self.log is None:
             return
         st = self.cascade.state

@@ -42,11 +42,12 @@ def test_ideal_vertical_loop_is_the_nominal_ude_closed_loop():
 
 
 def test_horizontal_model_matches_the_direct_transfer_function():
-    # Ideal model, attitude exact (feed-forward): char. poly s^2 (s^2 + a2 s + a1) s + a1 s C(s)/g*g
+    # Ideal model: the feed-forward makes theta = theta_m, so x'' = A(s) u with
+    # A = a1 / (s^2 + a2 s + a1) and u = C(s) e, C = (k1 + k2 s)(1 + 1/(t s)) + s/t; times s:
+    # s^3 (s^2 + a2 s + a1) + a1 (s C(s)) = 0, s C(s) = (k2 + 1/t) s^2 + (k1 + k2/t) s + k1/t.
     p = load_params(CONFIG, preset="paper")
     k1, k2, t = 1.0, 2.0, 1 / 40
     a1, a2 = 100.0, 20.0
-    # x'' = A(s) u, u = C(s) e: s^3 (s^2 + a2 s + a1) + a1 (k2 s^2 + k1 s + (k1 + k2 s)/t + s^2/t) = 0
     poly = np.polyadd(np.polymul([1, 0, 0, 0], [1, a2, a1]),
                       a1 * np.array([0, 0, 0, k2 + 1 / t, k1 + k2 / t, k1 / t]))
     expect = max(np.roots(poly), key=lambda z: z.real)
@@ -54,3 +55,11 @@ def test_horizontal_model_matches_the_direct_transfer_function():
     assert got.real == pytest.approx(expect.real, abs=0.05)
     assert abs(got.imag) == pytest.approx(abs(expect.imag), abs=0.05)
     assert math.isfinite(analyze(p).model("ideal").axis("z").pm_actuator_deg)
+
+
+def test_hybrid_controller_is_analyzed_too():
+    r = analyze(load_params(CONFIG, preset="default", controller="hybrid"))
+    assert r.controller == "hybrid" and r.stable
+    paper = analyze(load_params(CONFIG, preset="paper", controller="hybrid"))
+    assert not paper.model("ideal").axis("x").stable  # printed k2 = 0.01: no usable loop
+    assert "(hybrid)" in format_analysis(r)

@@ -34,6 +34,9 @@ def test_paper_preset_is_table_1_as_printed():
     assert h.j_u == (0.01, 0.01, 0.02) and h.kp == (0.03, 0.03, 0.01)
     assert h.kd == (0.06, 0.06, 0.02)
     assert p.vehicle.mass_kg == 0.063
+    from ude_offboard.control.toss_recovery import TossParams
+
+    assert p.toss == TossParams()  # Section V.C.1 thresholds as printed
     assert p.vehicle.inertia_kg_m2 == (5.82857e-5, 7.16914e-5, 1.0e-4)
 
 
@@ -94,6 +97,8 @@ def broken(path, value):
     (("presets", "default", "extra"), {}, "presets.default.extra"),
     (("presets", "default", "hybrid", "delta"), 2.0, "presets.default.hybrid.delta"),
     (("presets", "default", "hybrid", "foo"), 2.0, "presets.default.hybrid.foo"),
+    (("presets", "default", "toss", "height_m"), -1.0, "presets.default.toss.height_m"),
+    (("presets", "default", "toss", "stage_count"), 5, "presets.default.toss.stage_count"),
     (("vehicle", "mass_kg"), -0.063, "vehicle.mass_kg"),
     (("vehicle", "inertia_kg_m2"), [1e-5, 1e-5], "vehicle.inertia_kg_m2"),
     (("vehicle", "wingspan_m"), 1.0, "vehicle.wingspan_m"),

@@ -91,11 +91,16 @@ def _oracle_is_malformed(parser, data: bytes) -> bool:
 
 
 def _drain_stamps(sock, stamps: list[int]) -> None:
-    """Collect ATTITUDE_QUATERNION time_boot_ms straight from the frames (fast path)."""
+    """Collect ATTITUDE_QUATERNION time_boot_ms straight from the frames (fast path: the
+    vehicle's own frames are MAVLink 2, unsigned, several per datagram)."""
     while select.select([sock], [], [], 0.0)[0]:
         data = sock.recv(65535)
-        if len(data) >= 14 and data[0] == 0xFD and data[7] == 31 and data[8] == 0:
-            stamps.append(struct.unpack_from("<I", data, 10)[0])
+        i = 0
+        while i + 12 <= len(data) and data[i] == 0xFD:
+            n = data[i + 1]
+            if data[i + 7] == 31 and data[i + 8] == 0 and data[i + 9] == 0:
+                stamps.append(struct.unpack_from("<I", data, i + 10)[0])
+            i += 12 + n
 
 
 def _wait_consumed(sim, n: int, sock, stamps: list[int], timeout_s: float = 20.0) -> None:

@@ -286,3 +286,16 @@ def test_thrust_body_extension_on_the_wire(lockstep_pair):
     c.setpoint(thrust=0.3, type_mask=7 | 32, thrust_body=(0.0, 0.0, 0.5))  # pointing down
     c.fly(2)
     assert sim.counters()["setpoints_rejected"] == 1
+
+
+def test_fast_packed_tick_frames_equal_pymavlink():
+    sim = SimVehicle("udpout:127.0.0.1:9", scenario=AIR)
+    try:
+        for mid, build in ((31, sim._attitude_quaternion), (32, sim._local_position)):
+            seq = sim._mav.seq
+            sim._send_tick_message(mid)
+            fast = sim._tx.pop()
+            sim._mav.seq = seq
+            assert fast == build().pack(sim._mav)
+    finally:
+        sim.stop()

@@ -19,6 +19,10 @@ tilt command theta_r (the position loop around the whole attitude chain); the ph
 the smallest over all gain crossovers of L = -C (sI - A0)^-1 B. Poles are the eigenvalues of the
 closed loop A0 + B C. Two models are reported: "ideal" (no lag, no hold: the model of the
 paper's derivation) and "actuated" (the vehicle's motor lag and the 200 Hz hold).
+
+With controller = "hybrid" the comparison law of [1] (ude_offboard/control/hybrid.py) is
+linearized instead, unsaturated and with h = 1: u = (k2/m)(e_v + k1 e) and
+tau = J theta_m'' - (kp/2)(theta - theta_m) - kp kd (theta' - theta_m') (no integrators).
 """
 
 from __future__ import annotations
@@ -77,6 +81,7 @@ class ModelAnalysis:
 class AnalysisResult:
     preset: str
     models: tuple[ModelAnalysis, ...]
+    controller: str = "ude"
 
     @property
     def stable(self) -> bool:
@@ -135,13 +140,16 @@ def _axis_loop(params: ControllerParams, axis: str, lag_s: float, delay_s: float
         names.append(name)
         return len(names) - 1
 
+    hybrid = params.controller == "hybrid"
+    hp = params.hybrid
     has_position = axis != "yaw"
     j_axis = {"x": 1, "y": 0, "yaw": 2}.get(axis)  # x <- pitch, y <- roll
     if has_position:
-        sp, sv, si = state("p"), state("v"), state("I")
+        sp, sv = state("p"), state("v")
+        si = None if hybrid else state("I")
     if j_axis is not None:
-        sth_m, sw_m, sth, sw, siq = (state(n) for n in ("theta_m", "omega_m", "theta",
-                                                        "omega", "I_q"))
+        sth_m, sw_m, sth, sw = (state(n) for n in ("theta_m", "omega_m", "theta", "omega"))
+        siq = None if hybrid else state("I_q")
     s_delay = [state(f"delay{k}") for k in range(2)] if delay_s > 0.0 else []
     s_lag = state("lag") if lag_s > 0.0 else None
     n = len(names)
@@ -154,14 +162,18 @@ def _axis_loop(params: ControllerParams, axis: str, lag_s: float, delay_s: float
     u = np.zeros(n)  # commanded acceleration u_xi of the position law, as a row
     if has_position:
         i = {"x": 0, "y": 1, "z": 2}[axis]
-        k1, k2, t_xi = pos.k1[i], pos.k2[i], pos.t_xi_s[i]
-        # e = -p, e_v = -v:  w = -k1 p - k2 v;  u = w + (I - v) / T_xi;  I' = w
         a[sp, sv] = 1.0
-        a[si, sp], a[si, sv] = -k1, -k2
-        u[sp], u[sv], u[si] = -k1, -k2 - 1.0 / t_xi, 1.0 / t_xi
+        if hybrid:
+            # [1], unsaturated: F_xi = m (g - a_r) - k2 (v_e + k1 xi_e)  ->  u = (k2/m)(e_v + k1 e)
+            kk = hp.k2[i] / v.mass_kg
+            u[sp], u[sv] = -kk * hp.k1[i], -kk
+        else:
+            k1, k2, t_xi = pos.k1[i], pos.k2[i], pos.t_xi_s[i]
+            # e = -p, e_v = -v:  w = -k1 p - k2 v;  u = w + (I - v) / T_xi;  I' = w
+            a[si, sp], a[si, sv] = -k1, -k2
+            u[sp], u[sv], u[si] = -k1, -k2 - 1.0 / t_xi, 1.0 / t_xi
     if j_axis is not None:
         a1, a2 = rm.a_m1[j_axis], rm.a_m2[j_axis]
-        c_1, c_2, t_q = att.c1[j_axis], att.c2[j_axis], att.t_q_s[j_axis]
         jj = v.inertia_kg_m2[j_axis]
         if axis != "yaw":
             c1[0] = u / g  # theta_r = u / g (13), small angle
@@ -171,16 +183,25 @@ def _axis_loop(params: ControllerParams, axis: str, lag_s: float, delay_s: float
         a[sth_m, sw_m] = 1.0
         a[sw_m] += dwm
         b1[sw_m, 0] = a1
-        # (31): z2 = omega - omega_m + c1 e_q, w_q = c2 z2 + e_q / 4, e_q = theta - theta_m
-        z2 = np.zeros(n)
-        z2[sw], z2[sw_m], z2[sth], z2[sth_m] = 1.0, -1.0, c_1, -c_1
-        wq = c_2 * z2
-        wq[sth] += 0.25
-        wq[sth_m] -= 0.25
-        a[siq] += wq
-        # tau = J (domega_m - w_q - (I_q + z2) / T_q); domega_m carries a1 theta_r
-        c2[0] = jj * (dwm - wq - z2 / t_q)
-        c2[0, siq] -= jj / t_q
+        if hybrid:
+            # [1] with h = 1: tau = J domega_m - kp q_ev - kp kd (omega - omega_m), q_ev ~ e_q / 2
+            kp, kd = hp.kp[j_axis], hp.kd[j_axis]
+            fb = np.zeros(n)
+            fb[sth], fb[sth_m] = 0.5 * kp, -0.5 * kp
+            fb[sw], fb[sw_m] = kp * kd, -kp * kd
+            c2[0] = jj * dwm - fb
+        else:
+            c_1, c_2, t_q = att.c1[j_axis], att.c2[j_axis], att.t_q_s[j_axis]
+            # (31): z2 = omega - omega_m + c1 e_q, w_q = c2 z2 + e_q / 4, e_q = theta - theta_m
+            z2 = np.zeros(n)
+            z2[sw], z2[sw_m], z2[sth], z2[sth_m] = 1.0, -1.0, c_1, -c_1
+            wq = c_2 * z2
+            wq[sth] += 0.25
+            wq[sth_m] -= 0.25
+            a[siq] += wq
+            # tau = J (domega_m - w_q - (I_q + z2) / T_q); domega_m carries a1 theta_r
+            c2[0] = jj * (dwm - wq - z2 / t_q)
+            c2[0, siq] -= jj / t_q
         d21 = jj * a1
         a[sth, sw] = 1.0
         plant_row, plant_gain = sw, 1.0 / jj
@@ -215,8 +236,10 @@ def _axis_loop(params: ControllerParams, axis: str, lag_s: float, delay_s: float
 
 def _phase_margin(a0: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[float, float]:
     """Smallest phase margin (deg) over the gain crossovers of L = -C (sI - A0)^-1 B."""
-    sys = signal.StateSpace(a0, b, -c, np.zeros((1, 1)))
-    _, h = signal.freqresp(sys, w=FREQS_RAD_S)
+    n = a0.shape[0]
+    s = 1j * FREQS_RAD_S[:, None, None] * np.eye(n)[None, :, :] - a0[None, :, :]
+    x = np.linalg.solve(s, np.broadcast_to(b, (len(FREQS_RAD_S), n, 1)))
+    h = -(c[None, :, :] @ x)[:, 0, 0]
     mag = np.abs(h)
     pm, wc = math.inf, math.nan
     above = mag > 1.0
@@ -254,7 +277,7 @@ def analyze(params: ControllerParams, control_rate_hz: float = 200.0,
     return AnalysisResult(params.preset, (
         analyze_model(params, "ideal", 0.0, 0.0),
         analyze_model(params, "actuated", lag, 0.5 / control_rate_hz),
-    ))
+    ), params.controller)
 
 
 def _fmt_pole(p: complex) -> str:
@@ -265,7 +288,7 @@ def _fmt_pole(p: complex) -> str:
 
 def format_analysis(result: AnalysisResult, pm_min_deg: float = 40.0) -> str:
     """A text table: per model and axis, stability, phase margins and the dominant poles."""
-    lines = [f"preset {result.preset!r}: linearized closed loop about hover"]
+    lines = [f"preset {result.preset!r} ({result.controller}): linearized closed loop about hover"]
     for m in result.models:
         extra = "" if m.name == "ideal" else f" (motor lag {m.lag_s * 1e3:g} ms, hold delay " \
                                               f"{m.delay_s * 1e3:g} ms)"

@@ -61,6 +61,8 @@ class CascadeState:
     torque_saturated: tuple[bool, bool, bool] = (False, False, False)
     dt_clamped: bool = False
     hybrid_h: float = 0.0  # hysteresis variable of [1] (0 with the UDE controller)
+    hybrid_jumps: int = 0  # jumps of h since reset
+    hybrid_energy: float = 0.0  # the jump-set energy of [1]
 
     def as_dict(self) -> dict[str, object]:
         out: dict[str, object] = {}
@@ -211,9 +213,10 @@ class Cascade:
         if hp is not None:
             pos_err, vel_err = hp.xi_e, hp.v_e
             d_xi, d_q = ZERO3, ZERO3
-            h = float(ha.h)
+            h, jumps, energy = float(ha.h), int(ha.jumps), float(ha.energy)
         else:
-            pos_err, vel_err, d_xi, d_q, h = pu.pos_err, pu.vel_err, pu.d_xi_hat, au.d_q_hat, 0.0
+            pos_err, vel_err, d_xi, d_q = pu.pos_err, pu.vel_err, pu.d_xi_hat, au.d_q_hat
+            h, jumps, energy = 0.0, 0, 0.0
         return CascadeState(
             controller=self.params.controller, mode=self._mode, valid=self._valid,
             reason=self._reason, axis_modes=self._axis_modes,
@@ -223,4 +226,4 @@ class Cascade:
             domega_m_frd_rad_s2=rm.domega_m, q_e_wxyz=self._q_e, thrust_n=self._thrust,
             torque_frd_nm=self._torque, tilt_limited=self._tilt_lim,
             thrust_limited=self._thrust_lim, torque_saturated=self._torque_sat,
-            dt_clamped=self._dt_clamped, hybrid_h=h)
+            dt_clamped=self._dt_clamped, hybrid_h=h, hybrid_jumps=jumps, hybrid_energy=energy)

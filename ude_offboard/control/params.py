@@ -16,6 +16,7 @@ from ude_offboard.errors import ConfigError
 
 if TYPE_CHECKING:
     from ude_offboard.control.hybrid import HybridParams
+    from ude_offboard.control.toss_recovery import TossParams
 
 
 def check_positive(key: str, value: object) -> float:
@@ -181,6 +182,16 @@ def _default_hybrid() -> object:
     return _hybrid_params_cls()()
 
 
+def _toss_params_cls() -> type:
+    from ude_offboard.control.toss_recovery import TossParams
+
+    return TossParams
+
+
+def _default_toss() -> object:
+    return _toss_params_cls()()
+
+
 @dataclass(frozen=True)
 class ControllerParams:
     """Everything the cascade needs: one resolved preset plus the vehicle."""
@@ -192,6 +203,7 @@ class ControllerParams:
     attitude: AttitudeUdeParams = field(default_factory=AttitudeUdeParams)
     hybrid: HybridParams = field(default_factory=_default_hybrid)
     preset: str = "default"
+    toss: TossParams = field(default_factory=_default_toss)  # Section V.C.1 thresholds
 
     def __post_init__(self) -> None:
         check_str("controller", self.controller, CONTROLLERS)
@@ -199,7 +211,8 @@ class ControllerParams:
             raise ConfigError("preset", "a non-empty string", self.preset)
         for key, cls in (("vehicle", VehicleParams), ("position", PositionUdeParams),
                          ("reference_model", ReferenceModelParams),
-                         ("attitude", AttitudeUdeParams), ("hybrid", _hybrid_params_cls())):
+                         ("attitude", AttitudeUdeParams), ("hybrid", _hybrid_params_cls()),
+                         ("toss", _toss_params_cls())):
             if not isinstance(getattr(self, key), cls):
                 raise ConfigError(key, f"a {cls.__name__}", type(getattr(self, key)).__name__)
         v, pos = self.vehicle, self.position
@@ -220,6 +233,7 @@ _SECTIONS: dict[str, Callable[[], type]] = {
     "reference_model": lambda: ReferenceModelParams,
     "attitude": lambda: AttitudeUdeParams,
     "hybrid": _hybrid_params_cls,
+    "toss": _toss_params_cls,
 }
 
 
