@@ -385,6 +385,8 @@ class SimVehicle:
         s = self.plant.sensors()
         ap_ = self.autopilot
         out = ap_.update(self.t_us * 1e-6, self.dt_s, s, self.plant.landed, self.plant.held)
+        if self.plant.awaiting_release_trigger and ap_.armed and ap_.mode_name == "OFFBOARD":
+            self.plant.start_release_clock()
         self._output = out
         self._flush_events()
         self._flush()

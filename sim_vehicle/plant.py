@@ -69,8 +69,11 @@ class Plant:
         hover = 0.25 * self.hover_thrust_n
         self.motors = Motors(v, (hover,) * 4 if ini.motors_at_hover else (0.0,) * 4)
         self.physics_dt_s = sc.physics_dt_s
-        self._release_s = ini.release_time_s
-        self.held = ini.release_time_s > 0.0
+        # With release_after = "armed_offboard" the hand waits (release time unknown) until
+        # start_release_clock() is called, when the vehicle is armed in OFFBOARD.
+        self.awaiting_release_trigger = ini.release_after == "armed_offboard"
+        self._release_s = math.inf if self.awaiting_release_trigger else ini.release_time_s
+        self.held = self.awaiting_release_trigger or ini.release_time_s > 0.0
         if self.held:
             state = RigidBodyState(ini.pos_ned_m, ZERO3, ini.q_wxyz, ZERO3)
         else:
@@ -236,6 +239,12 @@ class Plant:
         self.dist_torque_frd_nm = (dx + ix, dy + iy, iz)
         self._last_inputs = (thrust, fx, fy, fz)
         self._sample = self._measure()
+
+    def start_release_clock(self) -> None:
+        """Start counting `initial.release_time_s` from now (release_after = armed_offboard)."""
+        if self.awaiting_release_trigger:
+            self.awaiting_release_trigger = False
+            self._release_s = self.t_s + self.scenario.initial.release_time_s
 
     def _release(self) -> None:
         ini = self.scenario.initial

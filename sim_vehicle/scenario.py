@@ -15,6 +15,9 @@ TOML schema (every key optional; unknown keys are a ConfigError naming the key):
     omega_frd_rad_s = [0.0, 0.0, 0.0] # given at release
     release_time_s = 0.0              # held in the hand (pose fixed, accelerometer reads the
                                       # hand's reaction, |a| = g) until then
+    release_after = "start"           # "start": release_time_s counts from t = 0;
+                                      # "armed_offboard": from the first tick the vehicle is
+                                      # armed in OFFBOARD (a hand waits for the motors to arm)
     motors_at_hover = false           # start with every rotor at the hover thrust (airborne
                                       # starts that must not drop while the motors spin up)
 
@@ -91,6 +94,7 @@ class InitialState:
     q_wxyz: Quat = qm.IDENTITY
     omega_frd_rad_s: Vec3 = ZERO3
     release_time_s: float = 0.0
+    release_after: str = "start"
     motors_at_hover: bool = False
 
     def __post_init__(self) -> None:
@@ -110,6 +114,12 @@ class InitialState:
                            check_nonnegative(p + "release_time_s", self.release_time_s))
         if not isinstance(self.motors_at_hover, bool):
             raise ConfigError(p + "motors_at_hover", "true or false", self.motors_at_hover)
+        if self.release_after not in RELEASE_AFTER:
+            raise ConfigError(p + "release_after", " or ".join(map(repr, RELEASE_AFTER)),
+                              self.release_after)
+
+
+RELEASE_AFTER = ("start", "armed_offboard")
 
 
 @dataclass(frozen=True)

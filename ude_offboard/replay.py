@@ -17,7 +17,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
-from ude_offboard.control import Cascade
+from ude_offboard.control import Cascade, Command
 from ude_offboard.control.params import params_from_dict
 from ude_offboard.errors import LinkError, LogError
 from ude_offboard.link import OffboardSession, SessionConfig, get_profile
@@ -121,7 +121,11 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
             activated = True
             cascade.reset()
         ref = mission.reference(rec["t_mission_s"], sample.meas)
-        cmd = cascade.update(sample.dt_s, sample.meas, ref)
+        if getattr(mission, "motors_enabled", True):
+            cmd = cascade.update(sample.dt_s, sample.meas, ref)
+        else:
+            cascade.reset()
+            cmd = Command(thrust_n=0.0, q_ref_wxyz=sample.meas.q_wxyz, valid=True)
         mine = {
             "valid": cmd.valid,
             "thrust_n": cmd.thrust_n,

@@ -198,7 +198,13 @@ class Runner:
         ref = None
         if active:
             ref = self.mission.reference(t_m, meas)
-            cmd = self.cascade.update(sample.dt_s, meas, ref)
+            if getattr(self.mission, "motors_enabled", True):
+                cmd = self.cascade.update(sample.dt_s, meas, ref)
+            else:
+                # Waiting for the launch (toss stage 1): motors off, nothing integrates; the
+                # first controlled step starts the reference model at the measured attitude.
+                self.cascade.reset()
+                cmd = Command(thrust_n=0.0, q_ref_wxyz=meas.q_wxyz, valid=True)
             self.result.active_steps += 1
             if not cmd.valid:
                 self.result.invalid_steps += 1
@@ -389,7 +395,7 @@ def demo_main(args: Any) -> int:
 
     log_path = args.log or "demo.mcap"
     spec = spec_from_args(args, "")
-    spec_args = {k: v for k, v in spec.__dict__.items() if k != "connect"}
+    spec_args = {k: v for k, v in spec.__dict__.items() if k not in ("connect", "stale_s")}
     spec_args["log_path"] = log_path
     scenario = args.scenario or "case2_wind"
     mode = "realtime" if args.realtime else "lockstep"

@@ -113,3 +113,13 @@ def test_hybrid_controller_is_wired():
     s = c.state.as_dict()
     json.dumps(s)
     assert s["controller"] == "hybrid" and s["hybrid_h"] in (1.0, -1.0)
+
+
+def test_absurd_and_wrong_inputs_never_raise():
+    c = fresh()
+    huge = Measurement(pos_ned_m=(1e308, -1e308, 1e308), vel_ned_m_s=(1e308, 1e308, 1e308))
+    cmd = c.update(0.005, huge, Reference())
+    assert not cmd.valid
+    assert c.update(0.005, Measurement(), Reference()).valid  # recovers on good data
+    assert not c.update(0.005, None, Reference()).valid  # type: ignore[arg-type]
+    assert not c.update(0.005, Measurement(), "level").valid  # type: ignore[arg-type]

@@ -299,3 +299,46 @@ def test_fast_packed_tick_frames_equal_pymavlink():
             assert fast == build().pack(sim._mav)
     finally:
         sim.stop()
+
+
+def test_fast_setpoint_path_matches_general_path(companion_factory):
+    import random
+
+    rng = random.Random(5)
+    fast = SimVehicle("udpout:127.0.0.1:9", scenario=AIR)
+    slow = SimVehicle("udpout:127.0.0.1:9", scenario=AIR)
+    c = companion_factory()
+    frames = []
+    c.send_raw = frames.append  # capture what the companion would send
+    try:
+        for _ in range(300):
+            q = [rng.uniform(-1, 1) for _ in range(4)]
+            if rng.random() < 0.5:
+                n = math.sqrt(sum(x * x for x in q))
+                q = [x / n for x in q]
+            kw = dict(q=q, thrust=rng.choice((0.0, 0.5, 1.2, math.nan)),
+                      type_mask=rng.choice((0, 7, 7 | 32, 128, 128 | 1, 64 | 7)),
+                      rates=(rng.uniform(-2, 2), 0.0, math.inf if rng.random() < 0.1 else 0.0),
+                      target=rng.choice(((1, 1), (0, 0), (2, 1), (1, 5))))
+            if rng.random() < 0.4:
+                kw["thrust_body"] = (0.0, 0.0, rng.uniform(-1.2, 0.2))
+            c.vehicle_addr = ("127.0.0.1", 9)
+            c.setpoint(**kw)
+        for f in frames:
+            fast.handle_datagram(f)
+            parser = mavlink2.MAVLink(None)
+            (m,) = parser.parse_buffer(f)
+            slow._counters["rx_datagrams"] += 1
+            slow._counters["rx_frames"] += 1
+            slow._handle(m)
+            slow._flush_events()
+            slow._flush()
+            a, b = fast.autopilot, slow.autopilot
+            assert (a.sp_kind, a.sp_q, a.sp_rates, a.sp_thrust_norm, a.last_sp_t) == \
+                (b.sp_kind, b.sp_q, b.sp_rates, b.sp_thrust_norm, b.last_sp_t)
+        assert fast.counters() == slow.counters()
+        assert fast.counters()["setpoints_accepted"] > 20
+        assert fast.counters()["setpoints_rejected"] > 20
+    finally:
+        fast.stop()
+        slow.stop()

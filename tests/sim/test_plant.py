@@ -101,7 +101,14 @@ def test_hand_release_and_launch_detection() -> None:
     sc = load_scenario(SCENARIOS / "case1_toss.toml")
     p = Plant(V, sc)
     q0 = sc.initial.q_wxyz
-    while p.t_s < 2.39:
+    # The toss waits for the vehicle to be armed in OFFBOARD: held however long that takes.
+    assert sc.initial.release_after == "armed_offboard"
+    for _ in range(400):
+        p.step(0.005, 0.0, (0.0, 0.0, 0.0))
+    assert p.held and p.sensors().pos_ned_m == sc.initial.pos_ned_m
+    t_armed = p.t_s
+    p.start_release_clock()  # what the endpoint does on the first tick armed in OFFBOARD
+    while p.t_s < t_armed + 2.39:
         p.step(0.005, 0.0, (0.0, 0.0, 0.0))
         s = p.sensors()
         assert p.held and s.pos_ned_m == sc.initial.pos_ned_m and s.q_wxyz == q0
@@ -115,10 +122,10 @@ def test_hand_release_and_launch_detection() -> None:
     assert p.truth.vel_ned_m_s[2] < 0.0  # tossed upwards
     assert sum(window[-4:]) / 4 < 3.0  # the paper's launch threshold over 20 ms
     # Uncontrolled, it reaches the ground within about 0.8 s, hard.
-    while not p.landed and p.t_s < 5.0:
+    while not p.landed and p.t_s < t_armed + 5.0:
         p.step(0.005, 0.0, (0.0, 0.0, 0.0))
     assert p.landed and p.touchdown is not None and p.touchdown.hard
-    assert 2.9 < p.touchdown.t_s < 3.4
+    assert 2.9 < p.touchdown.t_s - t_armed < 3.4
     assert p.truth.pos_ned_m[2] == 0.0
 
 

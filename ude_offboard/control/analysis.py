@@ -45,6 +45,7 @@ class AxisAnalysis:
     axis: str
     poles: tuple[complex, ...]
     stable: bool
+    # Phase margins (smallest over the gain crossovers); meaningless when not `stable`.
     pm_actuator_deg: float  # loop broken at the torque / thrust command
     pm_command_deg: float  # x, y: broken at the tilt command theta_r; z, yaw: = pm_actuator
     crossover_rad_s: float  # the crossover that sets pm_actuator_deg
@@ -298,8 +299,11 @@ def format_analysis(result: AnalysisResult, pm_min_deg: float = 40.0) -> str:
         for a in m.axes:
             # one of each conjugate pair, largest real part first
             shown = [p for p in a.poles if p.imag >= -1e-9][:4]
-            pm_a = "-" if math.isinf(a.pm_actuator_deg) else f"{a.pm_actuator_deg:.1f}"
-            pm_c = "-" if math.isinf(a.pm_command_deg) else f"{a.pm_command_deg:.1f}"
+            # a phase margin means nothing for an unstable closed loop: not shown
+            pm_a = "-" if math.isinf(a.pm_actuator_deg) or not a.stable \
+                else f"{a.pm_actuator_deg:.1f}"
+            pm_c = "-" if math.isinf(a.pm_command_deg) or not a.stable \
+                else f"{a.pm_command_deg:.1f}"
             wc = "-" if math.isnan(a.crossover_rad_s) else f"{a.crossover_rad_s:.3g}"
             lines.append(f"{a.axis:<5} {'yes' if a.stable else 'NO':<7} {pm_a:>8} {pm_c:>8} "
                          f"{wc:>8}  " + ", ".join(_fmt_pole(p) for p in shown))

@@ -12,7 +12,9 @@ Robustness of `update` (it never raises on data):
 - a non-finite measurement or reference, a zero quaternion, or dt_s <= 0 / non-finite gives
   Command(valid=False) holding the last valid command's values; no internal state changes;
 - dt_s > MAX_DT_S (a telemetry gap) is clamped to MAX_DT_S for the integrators and the step
-  reports "dt_clamped" in Command.saturated.
+  reports "dt_clamped" in Command.saturated;
+- finite inputs so large that the command overflows also give valid=False, and reset the
+  controller (its integrators would stay non-finite).
 Torques are saturated per axis to vehicle.torque_max_nm ("torque_x|y|z" in Command.saturated),
 the force by the tilt and thrust limits ("tilt", "thrust").
 """
@@ -121,6 +123,13 @@ class Cascade:
 
     def update(self, dt_s: float, meas: Measurement, ref: Reference) -> Command:
         try:
+            return self._update(dt_s, meas, ref)
+        except (ArithmeticError, ValueError, TypeError, AttributeError) as e:
+            # Defensive: data that slipped past the checks (e.g. not a Measurement at all).
+            return self._invalid(f"rejected input: {type(e).__name__}: {e}")
+
+    def _update(self, dt_s: float, meas: Measurement, ref: Reference) -> Command:
+        try:
             dt = float(dt_s)
         except (TypeError, ValueError):
             return self._invalid("dt_s is not a number")
@@ -187,6 +196,10 @@ class Cascade:
             self._q_e = self.attitude_ude.q_e
         if not (math.isfinite(thrust) and math.isfinite(tau[0]) and math.isfinite(tau[1])
                 and math.isfinite(tau[2])):
+            # Finite but absurd inputs overflowed the integrators: start afresh next step.
+            last = self._last
+            self.reset()
+            self._last = last
             return self._invalid("non-finite command")
         flags: list[str] = []
         if tilt_lim:

@@ -33,7 +33,6 @@ import math
 from math import sqrt
 
 from ude_offboard.control.params import PositionUdeParams, VehicleParams
-from ude_offboard.control.quaternion import rotate
 from ude_offboard.control.thrust_vectoring import limit_force
 from ude_offboard.control.types import Measurement, Reference
 from ude_offboard.control.vec import ZERO3, Vec3
@@ -115,10 +114,13 @@ class PositionUde:
         # both ends of the step).
         q = meas.q_wxyz
         if self._q_prev is not None:
-            fa = rotate(self._q_prev, (0.0, 0.0, self._thrust_prev))
-            fb = rotate(q, (0.0, 0.0, self._thrust_prev))
-            u_act = (-0.5 * (fa[0] + fb[0]) / m, -0.5 * (fa[1] + fb[1]) / m,
-                     g - 0.5 * (fa[2] + fb[2]) / m)
+            # F_xi / F = R b3 (third column of the rotation matrix), averaged over the step
+            a0, a1, a2, a3 = self._q_prev
+            b0, b1, b2, b3 = q
+            k = 0.5 * self._thrust_prev / m
+            u_act = (-k * 2.0 * (a1 * a3 + a0 * a2 + b1 * b3 + b0 * b2),
+                     -k * 2.0 * (a2 * a3 - a0 * a1 + b2 * b3 - b0 * b1),
+                     g - k * (2.0 - 2.0 * (a1 * a1 + a2 * a2 + b1 * b1 + b2 * b2)))
         est = self._est
         for i in range(3):
             if ref.axis_modes[i] == "off":
