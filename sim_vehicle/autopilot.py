@@ -37,7 +37,8 @@ import struct
 from dataclasses import dataclass, field
 
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.control.attitude_ude import AttitudeUde
+from ude_offboard.control.params import AttitudeUdeParams, VehicleParams
 from ude_offboard.control.quaternion import IDENTITY, Quat
 from ude_offboard.control.vec import ZERO3, Vec3, cross, dot, norm
 
@@ -384,6 +385,7 @@ class Autopilot:
         self.att = AttitudeControl(self.vehicle)
         self.pos = PositionControl(self.vehicle)
         self._ude = None
+        self._ude_prev_rates: Vec3 | None = None
         for k, v in (params or {}).items():
             if not self.set_param(k, float(v)):
                 raise ValueError(f"parameter {k}: expected a known name and an allowed value, "
@@ -438,18 +440,9 @@ class Autopilot:
         return True
 
     def _load_ude(self) -> bool:
-        try:
-            from ude_offboard.control.attitude_ude import AttitudeUde
-            from ude_offboard.control.params import AttitudeUdeParams
-        except ImportError:
-            return False
-        try:
-            self._ude = AttitudeUde(AttitudeUdeParams(), self.vehicle)
-        except TypeError:
-            try:
-                self._ude = AttitudeUde(AttitudeUdeParams())
-            except Exception:
-                return False
+        """The onboard UDE uses the control core's defaults (the paper's Table I gains)."""
+        self._ude = AttitudeUde(AttitudeUdeParams(), self.vehicle)
+        self._ude_prev_rates = None
         return True
 
     # ---- state ---------------------------------------------------------------------------
@@ -774,6 +767,19 @@ class Autopilot:
         return Output(thrust_n, self.att.rates_to_torque(dt_s, w, rate_sp, airborne_ctl), False)
 
     def _ude_torque(self, dt_s: float, q: Quat, w: Vec3) -> Vec3:
-        tau = self._ude.update(dt_s, q, w, self.sp_q, self.sp_rates, ZERO3)  # type: ignore[union-attr]
+        """The paper's attitude UDE (eqs (15)-(31)) tracking (q_m, omega_m) = the setpoint's
+        attitude and feed-forward rates; d(omega_m)/dt from their difference between ticks."""
+        ude = self._ude
+        if self.landed or self._held:
+            ude.reset()  # type: ignore[union-attr]
+            self._ude_prev_rates = None
+        prev = self._ude_prev_rates
+        r = self.sp_rates
+        self._ude_prev_rates = r
+        if prev is None or dt_s <= 0.0:
+            dw: Vec3 = ZERO3
+        else:
+            dw = ((r[0] - prev[0]) / dt_s, (r[1] - prev[1]) / dt_s, (r[2] - prev[2]) / dt_s)
+        tau = ude.update(dt_s, q, w, self.sp_q, r, dw)  # type: ignore[union-attr]
         tm = self.vehicle.torque_max_nm
         return tuple(_clamp(tau[i], -tm[i], tm[i]) for i in range(3))  # type: ignore[return-value]

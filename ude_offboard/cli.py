@@ -80,7 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             params = load_params(args.config or default_config_path(), preset=args.preset)
             result = analyze(params)
             print(format_analysis(result))
-            return EXIT_OK
+            # A gain set that is unstable or short of 40 deg phase margin fails the check.
+            return EXIT_OK if result.meets(40.0) else EXIT_FAILED
         if args.command == "report":
             from ude_offboard.report_cli import report_main
 

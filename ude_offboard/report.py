@@ -42,11 +42,18 @@ class FlightReport:
     recovered_note: str = ""
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self), indent=2, allow_nan=False, default=_nan_safe)
+        """JSON with null where a metric has no value (NaN is not JSON)."""
+        return json.dumps(_finite_or_null(asdict(self)), indent=2, allow_nan=False)
 
 
-def _nan_safe(x: object) -> object:
-    return None if isinstance(x, float) and not math.isfinite(x) else x
+def _finite_or_null(x: object) -> object:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite_or_null(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite_or_null(v) for v in x]
+    return x
 
 
 def _wrap_deg(a: np.ndarray) -> np.ndarray:

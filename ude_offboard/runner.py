@@ -354,12 +354,13 @@ def spec_from_args(args: Any, connect: str) -> FlightSpec:
     )
 
 
-def fly_simulated(spec_args: dict[str, Any], scenario: str, seed: int = 0,
+def fly_simulated(spec_args: dict[str, Any], scenario: Any, seed: int = 0,
                   lockstep: bool = True, status: Callable[[str], None] | None = None,
                   params: ControllerParams | None = None) -> FlightResult:
     """Fly against the bundled simulated vehicle on loopback UDP (the vehicle in a thread).
 
-    `spec_args` are FlightSpec fields other than `connect`."""
+    `spec_args` are FlightSpec fields other than `connect`; `scenario` is a bundled
+    scenario's name, a TOML path or a sim_vehicle.scenario.Scenario."""
     from sim_vehicle.endpoint import SimVehicle
     from ude_offboard.paths import scenario_path
 
@@ -374,13 +375,15 @@ def fly_simulated(spec_args: dict[str, Any], scenario: str, seed: int = 0,
     sim_holder: list[Any] = []
 
     def start_vehicle(_: Link) -> None:
-        sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=str(scenario_path(scenario)),
+        sc = str(scenario_path(scenario)) if isinstance(scenario, str) else scenario
+        sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=sc,
                          vehicle=params.vehicle, lockstep=lockstep, seed=seed,
                          lockstep_timeout_s=LOCKSTEP_STALE_S)
         sim.start()
         sim_holder.append(sim)
 
-    extra = {"simulation": {"scenario": str(scenario), "seed": seed, "lockstep": lockstep}}
+    described = scenario if isinstance(scenario, str) else scenario.as_dict()
+    extra = {"simulation": {"scenario": described, "seed": seed, "lockstep": lockstep}}
     try:
         return fly(spec, params, status=status, extra_metadata=extra,
                    on_link_open=start_vehicle)

@@ -76,3 +76,26 @@ def test_torque_disturbance_is_estimated_and_rejected():
     final = log.states[-1]
     assert max(abs(x) for x in final["pos_err_ned_m"]) < 5e-5
     assert qm.angle_between(tuple(log.q[-1]), qm.IDENTITY) < 1e-3
+
+
+def test_paper_preset_instability_in_flight_matches_the_analysis():
+    """A 0.001 rad pitch offset in hover: the pitch oscillation grows with the rate and at the
+    frequency of the analysis' dominant pole pair (+2.47 +/- 13.1j)."""
+    from ude_offboard.control.analysis import analyze
+
+    paper = load_params(config_path(), preset="paper")
+    pole = analyze(paper).model("ideal").axis("x").poles[0]
+    sim = ClosedLoop(paper, q0=qm.from_euler_zyx(0.0, 0.001, 0.0))
+    log = sim.run(2.0, hover_at((0.0, 0.0, -1.0)))
+    pitch = [abs(qm.to_euler_zyx(q)[1]) for q in log.q]
+    peaks = [(log.t[i], pitch[i]) for i in range(1, len(pitch) - 1)
+             if pitch[i - 1] < pitch[i] >= pitch[i + 1]]
+    (t0, a0), (t1, a1) = peaks[1], peaks[-1]
+    growth = math.log(a1 / a0) / (t1 - t0)
+    freq = math.pi * (len(peaks) - 2) / (t1 - t0)  # |pitch| peaks every half period
+    assert growth == pytest.approx(pole.real, rel=0.15)
+    assert freq == pytest.approx(abs(pole.imag), rel=0.05)
+    # the default preset from the same start settles
+    sim = ClosedLoop(DEFAULT, q0=qm.from_euler_zyx(0.0, 0.001, 0.0))
+    log = sim.run(2.0, hover_at((0.0, 0.0, -1.0)))
+    assert max(abs(qm.to_euler_zyx(q)[1]) for q in log.q[-100:]) < 1e-4

@@ -36,7 +36,7 @@ def test_defaults_are_the_papers_case_iii_values() -> None:
     assert p.lambda1 == (10.0, 10.0, 10.0) and p.lambda2 == (10.0, 10.0, 10.0)
     assert p.delta == 0.15 and p.j_u == (0.01, 0.01, 0.02)
     assert p.kp == (0.03, 0.03, 0.01) and p.kd == (0.06, 0.06, 0.02)
-    assert p.jump_energy_threshold == pytest.approx(2 * 0.15 * 0.06)
+    assert p.jump_energy_max == pytest.approx(2 * 0.15 * 0.06)
     assert HybridParams(**p.as_dict()) == p
     assert HybridParams(**TUNED_MAMBO).k2 == (0.504, 0.504, 0.756)
 
@@ -52,6 +52,7 @@ def test_defaults_are_the_papers_case_iii_values() -> None:
         ({"delta": 1.0}, "hybrid.delta"),
         ({"delta": True}, "hybrid.delta"),
         ({"energy_gate": "yes"}, "hybrid.energy_gate"),
+        ({"jump_energy_max": -1.0}, "hybrid.jump_energy_max"),
     ],
 )
 def test_invalid_params_name_the_key(kwargs: dict, key: str) -> None:
@@ -243,7 +244,7 @@ def test_energy_gate_delays_the_jump_while_turning_fast() -> None:
         att = HybridAttitude(HybridParams(energy_gate=gate), VEHICLE)
         att.update(0.005, qm.IDENTITY, zero, qm.IDENTITY, zero, zero)
         att.update(0.005, q_far, (2.0, 0.0, 0.0), qm.IDENTITY, zero, zero)
-        assert att.energy > att.params.jump_energy_threshold
+        assert att.energy > att.params.jump_energy_max
         assert att.h == expect_h
     # Once the rate has dropped the gated controller jumps too.
     att = HybridAttitude(HybridParams(), VEHICLE)
@@ -348,3 +349,15 @@ def test_constant_force_leaves_the_proportional_offset() -> None:
     err = tuple(log.pos[-1][i] - (0.0, 0.0, -1.0)[i] for i in range(3))
     for i in range(3):
         assert err[i] == pytest.approx(d[i] / (p.hybrid.k1[i] * p.hybrid.k2[i]), rel=0.05)
+
+
+def test_linearized_margins_of_the_presets() -> None:
+    """The tuned set meets the UDE default's target (>= 40 deg on every axis, with the motor
+    lag and the hold); the printed position gains are unstable horizontally."""
+    from ude_offboard.control.analysis import analyze
+
+    assert analyze(hybrid_params("default")).meets(40.0)
+    paper = analyze(hybrid_params("paper"))
+    for model in paper.models:
+        assert not model.axis("x").stable and not model.axis("y").stable
+        assert model.axis("z").stable

@@ -238,13 +238,14 @@ def fly_toss(pos0, vel0, omega0, seconds=8.0, controller="ude"):
     ("pos0", "vel0", "omega0"),
     [
         # The paper's toss (configs/scenarios/case1_toss.toml): 1.5 m up, tossed up at 1.5 m/s,
-        # spinning nose-over at 5 rad/s. Rises to 1.59 m, lowest 1.3 m before the hold at 1 m.
+        # spinning nose-over at 5 rad/s: level 0.34 s after the launch is detected, lowest
+        # 1.2 m before settling at 1 m (0.3 m below the release height).
         ((0.0, 0.0, -1.5), (0.3, 0.0, -1.5), (0.0, -5.0, 0.0)),
         # The same spin about other axes.
         ((0.0, 0.0, -1.5), (0.3, 0.0, -1.5), (-2.9, -4.1, 0.1)),
         ((0.0, 0.0, -1.5), (0.3, 0.0, -1.5), (0.8, -0.6, 4.9)),
-        # No toss at all, dropped from 2 m: it falls about 1.55 m before the height loop
-        # catches it (from 1.5 m it would bottom out about 9 cm above the ground).
+        # No toss at all, dropped from 2 m: it falls about 1.4 m before the height loop
+        # catches it (dropped from 1.5 m it bottoms out about 0.3 m above the ground).
         ((0.0, 0.0, -2.0), (0.0, 0.0, 0.0), (0.0, -5.0, 0.0)),
     ],
 )
@@ -277,14 +278,16 @@ def check_recovery(mission: TossRecovery, sim: ClosedLoop, log) -> None:
 
 
 def test_case1_scenario_on_the_plant() -> None:
-    """The same on the full simulated vehicle: held in the hand until 2.4 s (|a| = g), IMU
-    noise, mixer with rotor limits and motor lag (configs/scenarios/case1_toss.toml)."""
+    """The same on the full simulated vehicle: held in the hand for 2.4 s after arming
+    (|a| = g), IMU noise, mixer with rotor limits and motor lag
+    (configs/scenarios/case1_toss.toml), thresholds from the preset's [toss] table."""
     from sim_vehicle.plant import Plant
     from sim_vehicle.scenario import load_scenario
 
     params = load_params(ROOT / "configs" / "mambo.toml", preset="default")
     plant = Plant(params.vehicle, load_scenario(ROOT / "configs" / "scenarios" / "case1_toss.toml"))
-    mission = TossRecovery(TossParams(), params.vehicle)
+    plant.start_release_clock()  # "armed in OFFBOARD" now: released 2.4 s later
+    mission = TossRecovery(params.toss, params.vehicle)
     ctrl = Cascade(params)
     dt = 0.005
     lowest_z = -10.0

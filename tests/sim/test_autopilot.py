@@ -372,3 +372,32 @@ def test_events_report_mode_changes_and_failsafes():
     r.step(round(1.1 / DT))
     texts = [t for _, t in r.ap.events.drain()]
     assert any("Failsafe" in t for t in texts) and any("AUTO.LAND" in t for t in texts)
+
+
+@pytest.mark.parametrize("dist_nm", [0.0, 0.002])
+def test_onboard_attitude_ude_option(dist_nm):
+    """SIM_ATT_CTRL = 1: the paper's UDE tracks a consistent reference (q_m, omega_m), as the
+    companion's reference model (14) sends it, and estimates and rejects a constant torque
+    (its error dynamics are the paper's C1, C2: slow by design, 1/s)."""
+    r = Rig(AIR, SIM_ATT_CTRL=1)
+    r.stream(1.05)
+    assert r.ap.set_mode(r.t, ap.MAIN_OFFBOARD, 0) == ap.ACCEPTED
+    amp, w = math.radians(10.0), 2 * math.pi * 0.5
+    errs = []
+    for _ in range(round(4.0 / DT)):
+        t = r.t
+        q = qm.from_euler_zyx(amp * math.sin(w * t), 0.0, 0.0)
+        rates = (amp * w * math.cos(w * t), 0.0, 0.0)
+        assert r.ap.on_attitude_target(t, 0, q, rates, HOVER).accepted
+        out = r.ap.update(t, DT, r.plant.sensors(), r.plant.landed)
+        tq = (out.torque_frd_nm[0] + dist_nm, out.torque_frd_nm[1], out.torque_frd_nm[2])
+        r.plant.step(DT, out.thrust_n, tq)
+        r.k += 1
+        errs.append(math.degrees(qm.angle_between(r.plant.truth.q_wxyz, q)))
+    ude = r.ap._ude
+    assert ude is not None
+    assert errs[-1] < 0.5
+    if dist_nm == 0.0:
+        assert max(errs[round(1.0 / DT):]) < 1.0
+    else:
+        assert ude.d_q_hat[0] == pytest.approx(dist_nm, rel=0.25)

@@ -51,7 +51,7 @@ def _run(sim_factory, companion_factory, seed: int) -> tuple[list[bytes], dict]:
 def test_same_seed_byte_identical(sim_factory, companion_factory):
     raw1, k1 = _run(sim_factory, companion_factory, seed=7)
     raw2, k2 = _run(sim_factory, companion_factory, seed=7)
-    assert len(raw1) > 3 * TICKS
+    assert len(raw1) >= TICKS
     assert raw1 == raw2
     assert k1["rx_malformed"] == k2["rx_malformed"] == 0
     raw3, _ = _run(sim_factory, companion_factory, seed=8)

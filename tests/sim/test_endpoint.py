@@ -121,12 +121,12 @@ def test_offboard_loss_failsafe_timing_and_gentle_landing(lockstep_pair):
                            on_tick=lambda s: log.append(s))
     c.fly(round(1.05 * 200))
     assert c.command_and_ack(176, 1.0, 6.0, 0.0).result == ACCEPTED
-    ticks = c.fly(100)
-    t_sp = ticks[-1].time_boot_ms * 1e-3  # the last setpoint answered this tick's telemetry
+    c.fly(100)
     c.record = False
     # Stop streaming: the vehicle advances on its lockstep timeout.
     s = sim.wait_until(lambda s: not s.armed, 60.0)
     assert s is not None, sim.status_line()
+    t_sp = sim.autopilot.last_sp_t  # vehicle time the last setpoint was received
     trip = next(x for x in log if x.t_s > t_sp and (x.failsafe or x.mode != "OFFBOARD"))
     assert 1.0 < trip.t_s - t_sp <= 1.0 + 0.005 + 1e-9
     assert trip.mode == "AUTO.LAND"

@@ -39,9 +39,11 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
    J dw~*/dt = -h kp . q_ev - kp . kd . w~* - w x J w + w_bar x J w_bar (the last two cancel
    at w~* = 0).
 6. Jump set. The printed flow and jump sets are used as printed (they overlap only on
-   their boundaries and cover the whole state space). "2 kd delta" needs a scalar: the
-   threshold is 2 delta max(kd) (the printed roll/pitch value, 0.018). A jump needs a strict
-   h q_e0 < -delta (so h q_e0 = -delta flows) and energy <= threshold; then h = sgn(q_e0).
+   their boundaries and cover the whole state space). "2 kd delta" needs a scalar while kd
+   is a vector: the threshold is its own parameter `jump_energy_max`, default 0.018 = 2 x
+   0.06 x 0.15 (the printed roll/pitch kd and delta), so retuning kd does not move the jump
+   set. A jump needs a strict h q_e0 < -delta (so h q_e0 = -delta flows) and energy <=
+   jump_energy_max; then h = sgn(q_e0).
    The energy gate delays a switch while the body turns fast (the current h then keeps
    driving the error toward the equilibrium it is already headed to; both are the same
    attitude); `energy_gate = false` gives Mayhew's plain hysteresis h q_e0 < -delta.
@@ -54,21 +56,26 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
 7. Units for the Mambo (m = 0.063 kg, J = diag(5.8e-5, 7.2e-5, 1.0e-4) kg m^2, torque
    limits 0.026/0.026/0.003 N m). Attitude: kp is in N m per unit q_ev and kp kd in N m s/rad;
    the printed values give roll/pitch natural frequencies sqrt(kp/(2 J)) of 16/14.5 rad/s with
-   damping ratios 0.97/0.87, and yaw 7.1 rad/s with 0.14: sensible for this vehicle, kept in
-   every preset. Position: the printed k2 = 0.01 N s/m is a velocity gain of k2/m = 0.16 1/s
-   against k1 k2/m = 11 1/s^2 of stiffness: a horizontal damping ratio of 0.024 before the
-   attitude lag, i.e. no usable loop (and lambda2 = 10 N is 8x the Mambo's total thrust, so
-   the outer saturation never acts). The dataclass defaults stay the paper's values (the
-   `paper` preset); `TUNED_MAMBO` (the `default` preset) is tuned the way the paper says it
-   tuned [1] ("to achieve the best possible performance"), with the same phase-margin target
-   as the UDE default (>= 40 deg with the 10 ms motor lag, the hold and one sample of sensor
-   delay): per unit mass PD of 2 zeta omega_n = 8 1/s and omega_n^2 = 25 1/s^2 horizontally
-   (omega_n = 5 rad/s, zeta = 0.8; 50 deg with the default reference model), 12 1/s and
-   36 1/s^2 vertically (omega_n = 6, zeta = 1); lambda1 = 0.5 m/s (the speed the position term
-   may ask for), lambda2 = 0.4/0.4/0.5 N (a 33 deg tilt horizontally; within the 0.58 N of
-   vertical margin), so lambda2 > k2 lambda1 keeps velocity damping available while the
-   position term saturates. The law has no integral action, so it leaves a steady error
-   under a constant disturbance: that is the point of the comparison.
+   damping ratios 0.97/0.87, and yaw 7.1 rad/s with 0.14: sensible for this vehicle except
+   yaw, which is nearly undamped (10.9 deg phase margin with the motor lag).
+   Position: the printed k2 = 0.01 N s/m is a velocity gain of k2/m = 0.16 1/s against
+   k1 k2/m = 11 1/s^2 of stiffness, a horizontal damping ratio of 0.024 before the attitude
+   lag: no usable loop (the linearized loop has poles at +0.73 +/- 2.9j), and lambda2 = 10 N
+   is 8x the Mambo's total thrust, so the outer saturation never acts.
+   The dataclass defaults stay the paper's values (the `paper` preset). `TUNED_MAMBO` (the
+   `default` preset) is tuned as the paper says it tuned [1] ("to achieve the best possible
+   performance"), to the UDE default's target of >= 40 deg phase margin on every axis
+   (ude_offboard.control.analysis, 10 ms motor lag and the 200 Hz hold):
+   - position, per unit mass: PD of 2 zeta omega_n = 8 1/s and omega_n^2 = 25 1/s^2
+     horizontally (omega_n = 5 rad/s, zeta = 0.8), 12 1/s and 36 1/s^2 vertically (omega_n 6,
+     zeta 1): k1 = 3.125/3.125/3 1/s, k2 = 0.504/0.504/0.756 N s/m;
+   - lambda1 = 0.5 m/s (the speed the position term may ask for) and lambda2 = 0.4/0.4/0.5 N
+     (a 33 deg tilt horizontally; inside the 0.58 N vertical margin), so lambda2 > k2 lambda1
+     keeps velocity damping while the position term saturates;
+   - kp as printed, kd 0.07/0.08/0.1 (yaw damping ratio 0.7);
+   - margins x 45, y 44.5 deg (torque cut), 49 deg (tilt cut), z 67.5, yaw 57.6 deg.
+   The law has no integral action, so it leaves a steady error under a constant disturbance:
+   that is the point of the comparison.
 """
 
 from __future__ import annotations
@@ -98,11 +105,14 @@ class HybridParams:
     kp: Vec3 = (0.03, 0.03, 0.01)  # N m per unit q_ev
     kd: Vec3 = (0.06, 0.06, 0.02)  # s: rate gain is kp kd, N m s/rad
     energy_gate: bool = True  # use the printed energy condition in the jump set
+    jump_energy_max: float = 0.018  # the printed "2 kd delta" as a scalar (item 6)
 
     def __post_init__(self) -> None:
         p = "hybrid."
         for key in ("k1", "k2", "lambda1", "lambda2", "j_u", "kp", "kd"):
             object.__setattr__(self, key, check_vec3(p + key, getattr(self, key)))
+        object.__setattr__(self, "jump_energy_max",
+                           check_positive(p + "jump_energy_max", self.jump_energy_max))
         d = check_positive(p + "delta", self.delta)
         if not d < 1.0:
             raise ConfigError(p + "delta", "a number in (0, 1)", self.delta)
@@ -110,17 +120,12 @@ class HybridParams:
         if not isinstance(self.energy_gate, bool):
             raise ConfigError(p + "energy_gate", "true or false", self.energy_gate)
 
-    @property
-    def jump_energy_threshold(self) -> float:
-        """2 delta max(kd): the scalar reading of the printed "2 kd delta"."""
-        return 2.0 * self.delta * max(self.kd)
-
     def as_dict(self) -> dict[str, object]:
         return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
                 for f in fields(self)}
 
 
-# A gain set that flies the Mambo (module docstring, item 7); attitude gains as printed.
+# A gain set that flies the Mambo (module docstring, item 7): the `default` preset.
 TUNED_MAMBO: dict[str, object] = {
     "k1": [3.125, 3.125, 3.0],
     "k2": [0.504, 0.504, 0.756],
@@ -129,8 +134,9 @@ TUNED_MAMBO: dict[str, object] = {
     "delta": 0.15,
     "j_u": [0.01, 0.01, 0.02],
     "kp": [0.03, 0.03, 0.01],
-    "kd": [0.06, 0.06, 0.02],
+    "kd": [0.07, 0.08, 0.1],
     "energy_gate": True,
+    "jump_energy_max": 0.018,
 }
 
 
@@ -198,7 +204,7 @@ class HybridAttitude:
     def __init__(self, params: HybridParams, vehicle: VehicleParams) -> None:
         self.params = params
         self.vehicle = vehicle
-        self._threshold = params.jump_energy_threshold
+        self._threshold = params.jump_energy_max
         self._kpkd = (params.kp[0] * params.kd[0], params.kp[1] * params.kd[1],
                       params.kp[2] * params.kd[2])
         self.reset()
