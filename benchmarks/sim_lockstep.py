@@ -8,7 +8,8 @@ runner and the tests use it) or in its own process (the `sim-vehicle` CLI).
 
     python benchmarks/sim_lockstep.py [--seconds S] [--scenario NAME ...]
 
-Prints simulated seconds per wall second per configuration (target: >= 20).
+Prints simulated seconds per wall second per configuration, the median of --repeat runs
+(target: >= 20). The machine's other load shows directly in the figures.
 """
 
 from __future__ import annotations
@@ -101,7 +102,8 @@ def bench_subprocess(scenario: Path, sim_seconds: float) -> tuple[float, float]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per row")
+    p.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per run")
+    p.add_argument("--repeat", type=int, default=3, help="runs per row (the median is shown)")
     p.add_argument("--scenario", action="append", default=None,
                    help="scenario name in configs/scenarios (default: hover, hover_air, "
                         "case2_wind)")
@@ -111,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         path = ROOT / "configs" / "scenarios" / f"{name}.toml"
         for where, fn in (("in-process", bench_inprocess), ("subprocess", bench_subprocess)):
-            sim_s, wall_s = fn(path, args.seconds)
+            runs = sorted((fn(path, args.seconds) for _ in range(max(1, args.repeat))),
+                          key=lambda r: r[0] / r[1])
+            sim_s, wall_s = runs[len(runs) // 2]
             rows.append((name, where, sim_s, wall_s, sim_s / wall_s))
     print(f"{'scenario':<12} {'vehicle':<11} {'sim s':>7} {'wall s':>7} {'sim s/wall s':>13}")
     for name, where, sim_s, wall_s, ratio in rows:

@@ -473,7 +473,10 @@ class Autopilot:
         return LANDED_IN_AIR
 
     def offboard_signal(self, t_s: float) -> bool:
-        return self.last_sp_t is not None and t_s - self.last_sp_t <= self.params["COM_OF_LOSS_T"]
+        # 1 ns of slack: vehicle times are multiples of the period, their float differences
+        # are not exact, and the loss must not depend on rounding.
+        return (self.last_sp_t is not None
+                and t_s - self.last_sp_t <= self.params["COM_OF_LOSS_T"] + 1e-9)
 
     def offboard_stream_ok(self, t_s: float) -> bool:
         if not self.offboard_signal(t_s) or self.stream_start_t is None:
@@ -628,8 +631,8 @@ class Autopilot:
         if m is not None and (mode in (LOITER, POSCTL, ALTCTL, LAND, RTL) or prev != mode):
             self.hold_pos = m.pos_ned_m
             self.hold_yaw = yaw_of(m.q_wxyz)
-        if mode in (TAKEOFF, LAND):
-            self.pos.reset() if self.landed else None
+        if mode in (TAKEOFF, LAND) and self.landed:
+            self.pos.reset()
 
     # ---- the control tick ----------------------------------------------------------------
     def start_in_air(self) -> None:

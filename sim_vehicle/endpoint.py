@@ -83,7 +83,6 @@ DEFAULT_INTERVALS_US: dict[int, int | None] = {
 }
 TICK_MESSAGES = (105, 32, 31)
 MAX_DATAGRAM = 1400  # bytes: frames are packed into datagrams up to this size
-REQUESTABLE = set(DEFAULT_INTERVALS_US) | {148, 300}
 
 COUNTER_NAMES = (
     "ticks", "rx_datagrams", "rx_frames", "rx_malformed", "rx_not_for_us", "rx_ignored",

@@ -1,4 +1,4 @@
-"""`ude-offboard` command line: demo, fly, replay, report, analyze.
+"""`ude-offboard` command line: demo, fly, replay, report, analyze, experiment.
 
 Exit codes (DESIGN.md §7): 0 ok, 1 flight or check failed, 2 usage or config error,
 3 link error.
@@ -66,6 +66,17 @@ def _parser() -> argparse.ArgumentParser:
     a = sub.add_parser("analyze", help="linearized closed-loop poles and phase margins")
     a.add_argument("config", nargs="?", default=None)
     a.add_argument("--preset", default="default")
+
+    e = sub.add_parser("experiment", help="the paper's Cases I-III against the simulated vehicle")
+    e.add_argument("case", choices=("case1", "case2", "case3"))
+    e.add_argument("--noise", action="store_true",
+                   help="IMU and position noise (seeded) and a one-sample sensor delay")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--output", choices=("attitude", "actuator"), default="actuator")
+    e.add_argument("--out", default="experiments_out", metavar="DIR",
+                   help="logs, tables and figures (default: ./experiments_out)")
+    e.add_argument("--json", action="store_true", help="print the results as JSON")
+    e.add_argument("--plots", action="store_true", help="write the figures (needs matplotlib)")
     return p
 
 
@@ -90,6 +101,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             from ude_offboard.replay import replay_main
 
             return replay_main(args)
+        if args.command == "experiment":
+            from ude_offboard.experiments import experiment_main
+
+            return experiment_main(args)
         from ude_offboard.runner import demo_main, fly_main
 
         return demo_main(args) if args.command == "demo" else fly_main(args)

@@ -117,7 +117,7 @@ def test_offboard_in_air_refused_without_stream_then_accepted(lockstep_pair):
 
 def test_offboard_loss_failsafe_timing_and_gentle_landing(lockstep_pair):
     log: list = []
-    sim, c = lockstep_pair(scenario=AIR, lockstep_timeout_s=0.005,
+    sim, c = lockstep_pair(scenario=AIR, lockstep_timeout_s=0.001,
                            on_tick=lambda s: log.append(s))
     c.fly(round(1.05 * 200))
     assert c.command_and_ack(176, 1.0, 6.0, 0.0).result == ACCEPTED
@@ -128,7 +128,8 @@ def test_offboard_loss_failsafe_timing_and_gentle_landing(lockstep_pair):
     assert s is not None, sim.status_line()
     t_sp = sim.autopilot.last_sp_t  # vehicle time the last setpoint was received
     trip = next(x for x in log if x.t_s > t_sp and (x.failsafe or x.mode != "OFFBOARD"))
-    assert 1.0 < trip.t_s - t_sp <= 1.0 + 0.005 + 1e-9
+    t_trip = trip.t_s - 0.005  # decided in the update at the start of the tick it shows after
+    assert 1.0 < t_trip - t_sp <= 1.0 + 0.005 + 1e-9
     assert trip.mode == "AUTO.LAND"
     after = [x for x in log if x.t_s >= trip.t_s]
     assert max(x.vel_ned_m_s[2] for x in after) < 1.0
