@@ -36,6 +36,7 @@ import math
 import struct
 from dataclasses import dataclass, field
 
+from sim_vehicle.sensors import SensorSample
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.attitude_ude import AttitudeUde
 from ude_offboard.control.params import AttitudeUdeParams, VehicleParams
@@ -642,7 +643,7 @@ class Autopilot:
         self.has_flown = True
         self.intended = self.nav = LOITER
 
-    def update(self, t_s: float, dt_s: float, meas, on_ground: bool,
+    def update(self, t_s: float, dt_s: float, meas: SensorSample, on_ground: bool,
                held: bool = False) -> Output:
         """One control period. `meas` has pos_ned_m, vel_ned_m_s, q_wxyz, omega_frd_rad_s;
         `on_ground` is the land detector's input (ground contact); `held` (in the hand
@@ -704,7 +705,7 @@ class Autopilot:
         if limit > 0.0 and t_s - since >= limit:
             self._disarm("auto disarm")
 
-    def _control(self, t_s: float, dt_s: float, meas) -> Output:
+    def _control(self, t_s: float, dt_s: float, meas: SensorSample) -> Output:
         q, w = meas.q_wxyz, meas.omega_frd_rad_s
         nav = self.nav
         airborne_ctl = not self.landed and not self._held

@@ -83,6 +83,7 @@ DEFAULT_INTERVALS_US: dict[int, int | None] = {
 }
 TICK_MESSAGES = (105, 32, 31)
 MAX_DATAGRAM = 1400  # bytes: frames are packed into datagrams up to this size
+MAX_DATAGRAMS_PER_WAKE = 500
 
 COUNTER_NAMES = (
     "ticks", "rx_datagrams", "rx_frames", "rx_malformed", "rx_not_for_us", "rx_ignored",
@@ -197,7 +198,6 @@ class SimVehicle:
         self._tx: list[bytes] = []
         self._last_reject_text_t = -1e9
         self._rejects_since_text = 0
-        self._sp_window: list[int] = []
         self._sp_rate_hz = 0.0
         self._sp_count_at_s = 0
         self._sp_rate_mark_us = 0
@@ -368,7 +368,9 @@ class SimVehicle:
             return
         if not r:
             return
-        while not self._stop.is_set():
+        for _ in range(MAX_DATAGRAMS_PER_WAKE):  # a flood must not starve the clock
+            if self._stop.is_set():
+                return
             try:
                 data, addr = self._sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):

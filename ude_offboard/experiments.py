@@ -44,6 +44,7 @@ import numpy as np
 from ude_offboard.report import build_report, euler_errors_deg
 
 CASES = ("case1", "case2", "case3")
+ROMAN = {"case1": "Case I", "case2": "Case II", "case3": "Case III"}
 CONTROLLERS = ("ude", "hybrid")
 
 # The paper's Table II (hardware, Parrot Mambo): x, y, z in m; roll, pitch, yaw in deg.
@@ -461,7 +462,7 @@ def format_table2(case: str, t2: Mapping[str, Any], window_text: str, label: str
     """A Table II block: ours (vs q_m and vs q_r) beside the paper's hardware numbers."""
     paper = PAPER_TABLE2[case]
     rows = [
-        f"Table II, {case.replace('case', 'Case ')}: RMSE over {window_text} "
+        f"Table II, {ROMAN[case]}: RMSE over {window_text} "
         f"({t2['samples']} samples), {label}",
         f"{'':<12}{'sim':>10}{'sim':>10}{'hardware':>10}",
         f"{'':<12}{'vs q_m':>10}{'vs q_r':>10}{'(paper)':>10}",
@@ -527,14 +528,15 @@ def format_case3(m: Mapping[str, Any], label: str) -> str:
             f"{_f(any_step['step_t_mission_s'], 2)} s = Lissajous clock "
             f"{_f(any_step['step_t_mission_s'] - LISSAJOUS_CLOCK_OFFSET_S, 2)} s; before: "
             f"{_f(b[0], 2)}-{_f(b[1], 2)} s, after: {_f(a[0], 2)}-{_f(a[1], 2)} s")
-    hdr = (f"{'flight':<22}{'period':<8}{'x mm':>8}{'y mm':>8}{'z mm':>8}"
+    hdr = (f"{'flight':<22}{'period':<8}{'x mm':>9}{'y mm':>9}{'z mm':>9}"
            f"{'roll deg':>10}{'pitch deg':>10}")
     lines.append(hdr)
 
     def row(name: str, period: str, pos: Sequence[float], rp: Sequence[float],
-            scale: float = 1000.0, nd: int = 2) -> str:
-        return (f"{name:<22}{period:<8}" + "".join(f"{_f(v * scale, nd):>8}" for v in pos)
-                + "".join(f"{_f(v, 3):>10}" for v in rp))
+            scale: float = 1000.0, nd: int = 3) -> str:
+        return (f"{name:<22}{period:<8}"
+                + "".join(f"{_f(v * scale if v is not None else v, nd):>9}" for v in pos)
+                + "".join(f"{_f(v, nd):>10}" for v in rp))
 
     for sc in CASE3_SCENARIOS:
         for c in CONTROLLERS:
@@ -549,14 +551,14 @@ def format_case3(m: Mapping[str, Any], label: str) -> str:
                              v["after"]["rmse_rp_vs_qm_deg"]))
             lines.append(row(name, "peak", v["after"]["peak_pos_m"],
                              v["after"]["peak_rp_vs_qm_deg"]))
-    lines.append("ratio hybrid / UDE (> 1: the UDE is better)")
+    lines.append("ratio hybrid / UDE (> 1: the UDE is better; 'x mm' etc. columns are ratios)")
     for sc, r in m["ratios"].items():
         name = sc.removeprefix("case3_")
         for period in ("before", "after"):
             lines.append(row(name, period, r[period]["rmse_pos_m"],
-                             r[period]["rmse_rp_vs_qm_deg"], scale=1.0))
+                             r[period]["rmse_rp_vs_qm_deg"], scale=1.0, nd=2))
         lines.append(row(name, "peak", r["after"]["peak_pos_m"],
-                         r["after"]["peak_rp_vs_qm_deg"], scale=1.0))
+                         r["after"]["peak_rp_vs_qm_deg"], scale=1.0, nd=2))
     lines.append("(RMSE in the periods; peak = max |error| after the step; roll/pitch errors "
                  "against q_m; paper: no numbers, Fig. 14 shows the hybrid degrading in roll, "
                  "pitch, x and y after the step while the UDE keeps tracking)")

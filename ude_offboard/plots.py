@@ -333,7 +333,7 @@ def plot_experiment(res: Any, out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     paths: list[Path] = []
     by_scenario: dict[str, dict[str, Any]] = {}
-    for name, info in res.flights.items():
+    for info in res.flights.values():
         paths += plot_log(info["log"], out)
         if res.case == "case3":
             by_scenario.setdefault(info["scenario"], {})[info["controller"]] = \

@@ -111,6 +111,7 @@ class FlightResult:
     invalid_steps: int = 0
     events: list[dict] = field(default_factory=list)
     completed: bool = False
+    stopped_cleanly: bool = False  # the session ended STOPPED (not fail-stopped)
     reason: str = ""
 
 
@@ -180,6 +181,9 @@ class Runner:
                 self.result.reason = f"vehicle not active after {self.spec.setup_timeout_s:g} s"
                 self.stop_requested.set()
         self._events()
+        self.result.stopped_cleanly = self.session.failure is None
+        if self.session.failure and not self.result.reason:
+            self.result.reason = f"fail-stop: {self.session.failure}"
         return self.result
 
     def _send(self, out: list) -> None:
@@ -416,16 +420,28 @@ def demo_main(args: Any) -> int:
 
 
 def fly_main(args: Any) -> int:
+    """`ude-offboard fly`: Ctrl-C (or SIGTERM) stops cleanly: streaming stops, the vehicle is
+    told to land, the log is finished; that counts as success (exit 0) once the vehicle
+    acknowledged the stop."""
+    import signal
+
     spec = spec_from_args(args, args.connect)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: Any) -> None:
+        stop.set()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
 
     def status(line: str) -> None:
         print(line, flush=True)
 
-    res = fly(spec, status=status)
-    print(f"flight finished: {res.reason}")
+    res = fly(spec, status=status, stop_event=stop)
+    print(f"flight finished: {res.reason}", flush=True)
     if spec.log_path:
         from ude_offboard.report import format_report
         from ude_offboard.report_cli import report_from_log
 
         print(format_report(report_from_log(spec.log_path)))
-    return 0 if res.completed else 1
+    return 0 if res.completed or (stop.is_set() and res.stopped_cleanly) else 1

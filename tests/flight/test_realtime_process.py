@@ -141,3 +141,34 @@ def test_killed_companion_makes_the_vehicle_land(vehicle_port, tmp_path) -> None
     assert landed_state == mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
     assert not armed
     assert max_descent < 1.0
+
+
+def test_ctrl_c_stops_cleanly(vehicle_port, tmp_path) -> None:
+    """SIGINT mid-hover: streaming stops, the vehicle is told to land, the log is whole."""
+    from ude_offboard.log import read_log
+
+    port, _ = vehicle_port
+    log = tmp_path / "interrupted.mcap"
+    comp = _companion(port, log, 60.0)
+    try:
+        assert comp.wait_for("stage hover", 60), "\n".join(comp.lines[-30:])
+        comp.p.send_signal(signal.SIGINT)
+        assert comp.p.wait(30) == 0, "\n".join(comp.lines[-30:])
+    finally:
+        comp.stop()
+    assert any("flight finished: stopped" in ln for ln in comp.lines)
+    contents = read_log(str(log))
+    assert not contents.truncated
+    kinds = [e.value["kind"] for e in contents.messages("/ude/events")]
+    assert "stop" in kinds
+    # The vehicle accepted the land command (MAV_CMD_NAV_LAND = 21)...
+    acks = [m.value for m in contents.decoded("rx", "COMMAND_ACK")]
+    assert any(a["command"] == 21 and a["result"] == 0 for a in acks)
+    # ...and is landing on its own: its heartbeat says AUTO.LAND, to whoever listens now.
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    try:
+        hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
+    finally:
+        gcs.close()
+    assert hb is not None
+    assert ((hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF) == (4, 6)

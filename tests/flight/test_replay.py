@@ -62,3 +62,41 @@ def test_cut_log_still_reports_and_replays(case2_actuator, tmp_path, capsys) -> 
         assert "log truncated: recovered" in printed
         assert main(["report", str(part)]) == 0
         assert "recovered" in capsys.readouterr().out
+
+
+def test_resend_to_a_ground_station_gives_the_exact_frames(case2_actuator) -> None:
+    """`replay --to`: the vehicle's frames, byte for byte, in order, at the recorded pace."""
+    import socket
+    import threading
+    import time
+
+    from ude_offboard.replay import resend
+
+    log, _, _ = case2_actuator
+    frames = [m.data for m in read_log(str(log)).frames("rx")]
+    span_s = 1e-9 * (read_log(str(log)).frames("rx")[-1].log_time_ns
+                     - read_log(str(log)).frames("rx")[0].log_time_ns)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 24)
+    rx.settimeout(2.0)
+    got: list[bytes] = []
+
+    def receive() -> None:
+        try:
+            while len(got) < len(frames):
+                got.append(rx.recv(65536))
+        except TimeoutError:
+            pass
+
+    t = threading.Thread(target=receive)
+    t.start()
+    speed = 40.0
+    t0 = time.monotonic()
+    sent = resend(str(log), f"udpout:127.0.0.1:{rx.getsockname()[1]}", speed=speed)
+    elapsed = time.monotonic() - t0
+    t.join(10)
+    rx.close()
+    assert sent == len(frames)
+    assert b"".join(got) == b"".join(frames)
+    assert elapsed >= 0.9 * span_s / speed  # paced, not dumped

@@ -343,3 +343,22 @@ def test_fast_setpoint_path_matches_general_path(companion_factory):
     finally:
         fast.stop()
         slow.stop()
+
+
+def test_cli_runs_for_a_duration_and_rejects_bad_arguments(udp_port):
+    import subprocess
+    import sys
+
+    ok = subprocess.run(
+        [sys.executable, "-m", "sim_vehicle", "--connect", f"udpout:127.0.0.1:{udp_port}",
+         "--scenario", AIR, "--lockstep", "--lockstep-timeout", "0.0005", "--duration", "0.2",
+         "--param", "COM_OF_LOSS_T=0.5"], capture_output=True, text=True, timeout=60)
+    assert ok.returncode == 0, ok.stderr
+    last = ok.stdout.strip().splitlines()[-1]
+    assert "AUTO.LOITER" in last and "ARMED" in last
+    bad = subprocess.run([sys.executable, "-m", "sim_vehicle", "--connect", "tcp:x:1"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "udpout" in bad.stderr
+    bad = subprocess.run([sys.executable, "-m", "sim_vehicle", "--param", "NOPE=1"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2

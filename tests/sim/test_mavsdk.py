@@ -77,7 +77,8 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
         while time.monotonic() < t_end:
             s = sim.snapshot()
             assert tel.flight_mode() == FlightMode.OFFBOARD, sim.status_line()
-            assert s.mode == "OFFBOARD" and not s.landed and s.pos_ned_m[2] < -0.3
+            assert s.mode == "OFFBOARD" and not s.failsafe and not s.landed
+            assert s.pos_ned_m[2] < -0.3
             time.sleep(0.1)
         off.stop()
         assert _poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
@@ -87,6 +88,8 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
         assert _poll(lambda: not tel.armed(), 10.0), sim.status_line()
         td = sim.plant.touchdown
         assert td is not None and td.speed_m_s < 1.0
-        assert sim.counters()["rx_malformed"] == 0
+        k = sim.counters()
+        assert k["rx_malformed"] == 0 and k["setpoints_rejected"] == 0
+        assert k["setpoints_accepted"] > 40  # MAVSDK streams its setpoint at 20 Hz
     finally:
         sdk.destroy()
