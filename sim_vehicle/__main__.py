@@ -2,6 +2,7 @@
 
     sim-vehicle --connect udpout:127.0.0.1:14540 --scenario configs/scenarios/case2_wind.toml
                 [--lockstep] [--seed N] [--duration S] [--rate HZ] [--param NAME=VALUE ...]
+                [--telemetry sim|px4]
 
 Prints one status line (mode, armed, position, setpoint rate, counters) about once a second
 and exits cleanly on SIGINT / SIGTERM or after --duration seconds of vehicle time.
@@ -44,6 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop after this much vehicle time")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="autopilot parameter override (repeatable), e.g. COM_OF_LOSS_T=0.5")
+    p.add_argument("--telemetry", choices=("sim", "px4"), default="sim",
+                   help="default stream rates: sim (200 Hz per tick) or px4 (v1.16's offboard "
+                        "link: 50/50/30 Hz until SET_MESSAGE_INTERVAL)")
     p.add_argument("--quiet", action="store_true", help="no status lines")
     return p
 
@@ -55,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sim = SimVehicle(args.connect, scenario=args.scenario, lockstep=args.lockstep,
                          seed=args.seed, rate_hz=args.rate,
-                         lockstep_timeout_s=args.lockstep_timeout, params=dict(args.param))
+                         lockstep_timeout_s=args.lockstep_timeout, params=dict(args.param),
+                         telemetry=args.telemetry)
     except (ConfigError, ValueError, FileNotFoundError) as e:
         print(f"sim-vehicle: {e}", file=sys.stderr)
         return 2

@@ -81,6 +81,11 @@ DEFAULT_INTERVALS_US: dict[int, int | None] = {
     32: None,  # LOCAL_POSITION_NED
     31: None,  # ATTITUDE_QUATERNION (last of the tick)
 }
+# The rates PX4 v1.16 SITL used on its offboard link before any SET_MESSAGE_INTERVAL
+# (measured, PX4_COMPAT.md): a companion must ask for more. telemetry="px4" selects them.
+PX4_ONBOARD_INTERVALS_US: dict[int, int | None] = {
+    **DEFAULT_INTERVALS_US, 31: 20_000, 105: 20_000, 32: 33_333}
+TELEMETRY_PROFILES = {"sim": DEFAULT_INTERVALS_US, "px4": PX4_ONBOARD_INTERVALS_US}
 TICK_MESSAGES = (105, 32, 31)
 MAX_DATAGRAM = 1400  # bytes: frames are packed into datagrams up to this size
 MAX_DATAGRAMS_PER_WAKE = 500
@@ -153,6 +158,9 @@ class SimVehicle:
     """A simulated Mambo behind a PX4-like MAVLink endpoint (see the module docstring).
 
     `params` overrides autopilot parameters by PX4 name (e.g. {"COM_OF_LOSS_T": 0.5}).
+    `telemetry`: "sim" streams the per-tick messages every tick (200 Hz); "px4" starts at
+    the rates PX4 v1.16 used on its offboard link (ATTITUDE_QUATERNION and HIGHRES_IMU
+    50 Hz, LOCAL_POSITION_NED 30 Hz) until SET_MESSAGE_INTERVAL asks for more.
     Use as a context manager, or start()/stop(). `snapshot()` and `counters()` are
     thread-safe; so are `set_param()` and `wait_until()`.
     """
@@ -162,7 +170,8 @@ class SimVehicle:
                  vehicle: VehicleParams | None = None, lockstep: bool = False, seed: int = 0,
                  rate_hz: float = 200.0, lockstep_timeout_s: float = 0.02,
                  params: dict[str, float] | None = None,
-                 on_tick: Callable[[VehicleSnapshot], None] | None = None) -> None:
+                 on_tick: Callable[[VehicleSnapshot], None] | None = None,
+                 telemetry: str = "sim") -> None:
         if isinstance(scenario, (str, Path)):
             scenario = load_scenario(scenario)
         self.scenario = scenario if scenario is not None else Scenario()
@@ -171,6 +180,9 @@ class SimVehicle:
             raise ValueError(f"rate_hz: expected 1..2000, found {rate_hz!r}")
         if not lockstep_timeout_s > 0.0:
             raise ValueError(f"lockstep_timeout_s: expected > 0, found {lockstep_timeout_s!r}")
+        if telemetry not in TELEMETRY_PROFILES:
+            raise ValueError(f"telemetry: expected one of {sorted(TELEMETRY_PROFILES)}, "
+                             f"found {telemetry!r}")
         self.spec = parse_connect(connect)
         self.lockstep = bool(lockstep)
         self.seed = int(seed)
@@ -189,7 +201,8 @@ class SimVehicle:
         self._error: BaseException | None = None
         self.tick = 0
         self.t_us = 0
-        self._intervals: dict[int, int | None] = dict(DEFAULT_INTERVALS_US)
+        self._defaults = TELEMETRY_PROFILES[telemetry]
+        self._intervals: dict[int, int | None] = dict(self._defaults)
         self._next_due: dict[int, int] = dict.fromkeys(DEFAULT_INTERVALS_US, 0)
         self._mav = mavlink2.MAVLink(None, SYSID, COMPID)
         self._mav.robust_parsing = False
@@ -829,7 +842,7 @@ class SimVehicle:
             return ap.UNSUPPORTED, None
         mid = int(msg_id)
         if interval_us == 0:
-            iv = DEFAULT_INTERVALS_US[mid]
+            iv = self._defaults[mid]
         elif interval_us < 0:
             iv = -1
         else:

@@ -180,6 +180,17 @@ def _requested(c, name: str, *params: float):
     return c.last.get(name) or c.wait_type(name)
 
 
+def test_px4_telemetry_profile_and_interval_request(lockstep_pair):
+    _sim, c = lockstep_pair(telemetry="px4")
+    assert _count(c, "ATTITUDE_QUATERNION", 200) == 50
+    assert _count(c, "HIGHRES_IMU", 200) == 50
+    assert _count(c, "LOCAL_POSITION_NED", 400) == 60
+    assert c.command_and_ack(511, 32.0, 5000.0).result == ACCEPTED
+    assert _count(c, "LOCAL_POSITION_NED", 200) == 200
+    assert c.command_and_ack(511, 32.0, 0.0).result == ACCEPTED  # default = this profile's
+    assert _count(c, "LOCAL_POSITION_NED", 400) == 60
+
+
 def test_request_message(lockstep_pair):
     _sim, c = lockstep_pair()
     av = _requested(c, "AUTOPILOT_VERSION", 512, 148.0)
