@@ -43,6 +43,7 @@ from ude_offboard.paths import default_config_path
 
 MISSIONS = ("hover", "lissajous", "toss", "trajectory")
 LOCKSTEP_STALE_S = 0.5  # wall-clock staleness bound against a lockstep simulated vehicle
+SILENT_LINK_S = 10.0  # nothing at all received for this long (wall clock): give up
 
 
 @dataclass(frozen=True)
@@ -120,7 +121,12 @@ class Runner:
 
     def __init__(self, spec: FlightSpec, params: ControllerParams, link: Link,
                  log: FlightLogWriter | None = None,
-                 status: Callable[[str], None] | None = None) -> None:
+                 status: Callable[[str], None] | None = None,
+                 session_clock: str = "wall") -> None:
+        if session_clock not in ("wall", "vehicle"):
+            raise ConfigError("session_clock", "wall or vehicle", session_clock)
+        self.session_clock = session_clock
+        self._vehicle_t_s = 0.0
         self.spec = spec
         self.params = params
         self.link = link
@@ -158,33 +164,59 @@ class Runner:
 
     # -- the loop ------------------------------------------------------------------
     def run(self) -> FlightResult:
-        setup_deadline = time.monotonic() + self.spec.setup_timeout_s
-        stopping = False
+        """Until the session is done. The session's clock is the wall clock, or with
+        `session_clock="vehicle"` the latest vehicle time received (lockstep simulation:
+        then the run does not depend on how fast this machine is, and a seed fixes it).
+        Either way the wall clock bounds the set-up and a silent link."""
+        wall = time.monotonic()
+        setup_deadline = wall + self.spec.setup_timeout_s
+        last_rx = wall
+        stopping_since: float | None = None
         while True:
-            now = time.monotonic()
-            if self.stop_requested.is_set() and not stopping:
-                stopping = True
+            wall = time.monotonic()
+            if self.stop_requested.is_set() and stopping_since is None:
+                stopping_since = wall
                 self.result.reason = self.result.reason or "stopped"
-                self._send(self.session.stop(now))
+                self._send(self.session.stop(self._now(wall)))
             msgs = self.link.recv(timeout_s=0.02)
-            now = time.monotonic()
+            wall = time.monotonic()
+            if msgs:
+                last_rx = wall
             for msg in msgs:
+                self._advance_vehicle_clock(msg)
+                now = self._now(wall)
                 sample = self.session.on_message(msg, now)
                 if sample is not None:
                     self._step(sample, msg, now)
-            self._send(self.session.tick(time.monotonic()))
+            self._send(self.session.tick(self._now(time.monotonic())))
             self._events()
             self._rx_ns.clear()
             if self.session.done:
                 break
-            if not stopping and self._t_active is None and now > setup_deadline:
+            if stopping_since is None and self._t_active is None and wall > setup_deadline:
                 self.result.reason = f"vehicle not active after {self.spec.setup_timeout_s:g} s"
                 self.stop_requested.set()
+            if wall - last_rx > SILENT_LINK_S:
+                self.result.reason = self.result.reason or (
+                    f"nothing received from the vehicle for {SILENT_LINK_S:g} s")
+                break
         self._events()
-        self.result.stopped_cleanly = self.session.failure is None
+        self.result.stopped_cleanly = self.session.failure is None and self.session.done
         if self.session.failure and not self.result.reason:
             self.result.reason = f"fail-stop: {self.session.failure}"
         return self.result
+
+    def _now(self, wall: float) -> float:
+        return self._vehicle_t_s if self.session_clock == "vehicle" else wall
+
+    def _advance_vehicle_clock(self, msg: Any) -> None:
+        t_ms = getattr(msg, "time_boot_ms", None)
+        t = t_ms * 1e-3 if t_ms is not None else None
+        if t is None:
+            t_us = getattr(msg, "time_usec", None)
+            t = t_us * 1e-6 if t_us is not None else None
+        if t is not None and msg.get_srcComponent() == 1 and t > self._vehicle_t_s:
+            self._vehicle_t_s = t
 
     def _send(self, out: list) -> None:
         for m in out:
@@ -269,9 +301,10 @@ class Runner:
 
     def _print_status(self, sample: Any, meas: Measurement, ref: Any, active: bool,
                       now: float) -> None:
-        if self.status is None or now - self._last_status < 1.0:
+        wall = time.monotonic()  # a status line a wall second, whatever the session's clock
+        if self.status is None or wall - self._last_status < 1.0:
             return
-        self._last_status = now
+        self._last_status = wall
         if ref is not None:
             e = [r - p for r, p in zip(ref.pos_ned_m, meas.pos_ned_m, strict=True)]
             err = f"|e| {math.sqrt(sum(x * x for x in e)) * 1000:7.1f} mm"
@@ -305,7 +338,8 @@ def log_metadata(spec: FlightSpec, params: ControllerParams, extra: dict | None 
 def fly(spec: FlightSpec, params: ControllerParams | None = None,
         status: Callable[[str], None] | None = None, extra_metadata: dict | None = None,
         stop_event: threading.Event | None = None,
-        on_link_open: Callable[[Link], None] | None = None) -> FlightResult:
+        on_link_open: Callable[[Link], None] | None = None,
+        session_clock: str = "wall") -> FlightResult:
     """Open the link and the log, fly the mission, close both (also on Ctrl-C).
 
     `on_link_open` runs once the link is listening (the demo starts its vehicle there)."""
@@ -318,7 +352,7 @@ def fly(spec: FlightSpec, params: ControllerParams | None = None,
         log = FlightLogWriter(spec.log_path, json_metadata=meta)
     try:
         with Link(spec.connect) as link:
-            runner = Runner(spec, params, link, log, status)
+            runner = Runner(spec, params, link, log, status, session_clock=session_clock)
             if on_link_open is not None:
                 on_link_open(link)
             if stop_event is not None:
@@ -360,7 +394,8 @@ def spec_from_args(args: Any, connect: str) -> FlightSpec:
 
 def fly_simulated(spec_args: dict[str, Any], scenario: Any, seed: int = 0,
                   lockstep: bool = True, status: Callable[[str], None] | None = None,
-                  params: ControllerParams | None = None) -> FlightResult:
+                  params: ControllerParams | None = None,
+                  extra_metadata: dict[str, Any] | None = None) -> FlightResult:
     """Fly against the bundled simulated vehicle on loopback UDP (the vehicle in a thread).
 
     `spec_args` are FlightSpec fields other than `connect`; `scenario` is a bundled
@@ -387,10 +422,14 @@ def fly_simulated(spec_args: dict[str, Any], scenario: Any, seed: int = 0,
         sim_holder.append(sim)
 
     described = scenario if isinstance(scenario, str) else scenario.as_dict()
-    extra = {"simulation": {"scenario": described, "seed": seed, "lockstep": lockstep}}
+    # In lockstep the session runs on the vehicle's clock: a seed then fixes the whole
+    # flight, whatever the machine's speed (set-up, activation time, every command).
+    clock = "vehicle" if lockstep else "wall"
+    extra = {"simulation": {"scenario": described, "seed": seed, "lockstep": lockstep,
+                            "session_clock": clock}, **(extra_metadata or {})}
     try:
         return fly(spec, params, status=status, extra_metadata=extra,
-                   on_link_open=start_vehicle)
+                   on_link_open=start_vehicle, session_clock=clock)
     finally:
         for sim in sim_holder:
             sim.stop()

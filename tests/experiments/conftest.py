@@ -34,3 +34,8 @@ def case2(tmp_path_factory: pytest.TempPathFactory) -> ExperimentResult:
 @pytest.fixture(scope="session")
 def case3(tmp_path_factory: pytest.TempPathFactory) -> ExperimentResult:
     return _run(tmp_path_factory.mktemp("case3"), "case3")
+
+
+@pytest.fixture(scope="session")
+def case1_noisy(tmp_path_factory: pytest.TempPathFactory) -> ExperimentResult:
+    return _run(tmp_path_factory.mktemp("case1_noisy"), "case1", noise=True)

@@ -149,7 +149,10 @@ def test_case3_coin_step_scenario() -> None:
     assert p.hover_thrust_n == pytest.approx(0.069 * 9.81)
     assert p.vehicle == V  # the coin is a payload, the nominal vehicle is unchanged
     assert p.mass.inertia_kg_m2[0][0] > 1.1 * V.inertia_kg_m2[0]
-    p._t_ns = 19_995_000_000  # jump to the injection time (test only)
+    (inj,) = sc.injections
+    p._t_ns = round(inj.start_s * 1e9) - 5_000_000  # jump to just before the step (test only)
+    p.step(0.005, 0.0, (0.0, 0.0, 0.0))
+    assert p.dist_torque_frd_nm == (0.0, 0.0, 0.0)
     p.step(0.005, 0.0, (0.0, 0.0, 0.0))
     p.step(0.005, 0.0, (0.0, 0.0, 0.0))
     assert p.dist_torque_frd_nm == pytest.approx((0.002, 0.002, 0.0))  # on the ground: no CoM

@@ -39,7 +39,9 @@ def test_paper_cases() -> None:
     c3 = load_scenario(SCENARIOS / "case3_coin_step.toml")
     assert c3.payload.mass_kg == 0.006 and c3.payload.offset_frd_m[1] != 0.0
     (inj,) = c3.injections
-    assert inj.kind == "torque" and inj.value == (0.002, 0.002, 0.0) and inj.start_s == 20.0
+    # The paper's step comes 20 s into its run; ours 20 s into the Lissajous (the scenario
+    # clock also counts the set-up and take-off before it).
+    assert inj.kind == "torque" and inj.value == (0.002, 0.002, 0.0) and inj.start_s >= 20.0
     assert load_scenario(SCENARIOS / "hover_air.toml").initial.pos_ned_m == (0.0, 0.0, -1.0)
 
 

@@ -15,14 +15,14 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
 
 1. Position sign. With xi_e = xi_r - xi, v_e = v_r - v (eq 5) and the project's convention
    dv/dt = -F_xi/m + g (eq 6; hover F_xi = (0, 0, +m g)), the printed "+" gives
-   d(v_e)/dt = +(k2/m)(v_e + k1 xi_e) near zero: positive feedback. [1] writes its errors
-   as actual - reference; in this file's error convention the feedback enters with "-":
+   d(v_e)/dt = +(k2/m)(v_e + k1 xi_e) near zero: positive feedback (the printed form fits
+   errors taken as actual - reference). With this file's errors the feedback enters with "-":
        F_xi = m (g - a_r) - l2 . sigma(k2 / l2 . (v_e + l1 . sigma(k1 / l1 . xi_e)))
    so that, unsaturated, d(v_e)/dt = -(k2/m) v_e - (k2 k1/m) xi_e (a test checks the sign).
-2. sigma is the linear saturation of [1]: sigma(x) = clip(x, -1, 1) per component, so
-   lambda1 is the saturation level of the position term in m/s and lambda2 that of the
-   feedback force in N; unsaturated the law is PD with velocity gain k2 [N s/m] and position
-   gain k1 k2 [N/m].
+2. sigma is "defined in [1]" but not printed: taken as the linear (Teel-type) saturation of
+   nested-saturation designs, sigma(x) = clip(x, -1, 1) per component. So lambda1 is the
+   saturation level of the position term in m/s and lambda2 that of the feedback force in N;
+   unsaturated the law is PD with velocity gain k2 [N s/m] and position gain k1 k2 [N/m].
 3. Axis modes (Reference.axis_modes) as for the UDE: "vel" drops the inner (position)
    term, "off" drops the feedback (F_xi = m (g - a_r) on that axis).
 4. Attitude error and frames. q_e = q_d* (x) q (same order as eq 15), so R(q_e) = R_d' R maps
