@@ -85,7 +85,7 @@ def build_mission(spec: FlightSpec, params: ControllerParams, csv_text: str | No
     if spec.mission == "toss":
         from ude_offboard.control.toss_recovery import TossRecovery
 
-        return TossRecovery(vehicle=params.vehicle), spec.duration_s
+        return TossRecovery(params.toss, params.vehicle), spec.duration_s
     if spec.mission == "hover":
         plan = FlightPlan(Hover((0.0, 0.0, -1.0)), ramp_s=0.0)
     elif spec.mission == "lissajous":
