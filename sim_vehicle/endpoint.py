@@ -12,9 +12,10 @@ Clocks:
 - lockstep: after tick k's telemetry the vehicle waits for the next accepted setpoint
   (SET_ATTITUDE_TARGET or SET_ACTUATOR_CONTROL_TARGET), then advances one control period;
   after `lockstep_timeout_s` of wall time without one it advances anyway, so a dead
-  companion still trips the offboard-loss failsafe. Only datagrams up to the one holding
-  that setpoint are consumed in the tick, so with a fixed seed and a companion that answers
-  every tick a run is deterministic (no wall-clock field in any message; MAVLink seq
+  companion still trips the offboard-loss failsafe. A tick whose telemetry has no
+  ATTITUDE_QUATERNION (its rate lowered by SET_MESSAGE_INTERVAL) does not wait. Only
+  datagrams up to the one holding that setpoint are consumed in the tick, so with a fixed
+  seed and a companion that answers every tick a run is deterministic (no wall-clock field in any message; MAVLink seq
   counts from 0).
 
 Each datagram is parsed on its own (the parser state is reset before it): a datagram that
@@ -215,6 +216,7 @@ class SimVehicle:
         self._sp_count_at_s = 0
         self._sp_rate_mark_us = 0
         self._got_setpoint = False
+        self._tick_marked = False
         self._output = ap.Output(0.0, (0.0, 0.0, 0.0), False)
         self._builder_map = self._builders()
         self._sock = self._open_socket()
@@ -342,6 +344,13 @@ class SimVehicle:
             with self._lock:
                 self._send_tick_telemetry()
                 self._got_setpoint = False
+            if not self._tick_marked:
+                # No ATTITUDE_QUATERNION this tick (its rate was lowered): nothing for the
+                # companion to answer, so take what has arrived and move on.
+                self._receive(0.0, stop_at_setpoint=True)
+                with self._lock:
+                    self._step()
+                continue
             deadline = time.monotonic() + self.lockstep_timeout_s
             while not self._got_setpoint and not self._stop.is_set():
                 remaining = deadline - time.monotonic()
@@ -499,6 +508,7 @@ class SimVehicle:
         for mid in TICK_MESSAGES:
             if mid in tick_ids:
                 self._send_tick_message(mid)
+        self._tick_marked = 31 in tick_ids
         self._flush()
 
     def _send_stream(self, mid: int) -> None:

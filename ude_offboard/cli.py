@@ -7,6 +7,7 @@ Exit codes (DESIGN.md §7): 0 ok, 1 flight or check failed, 2 usage or config er
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
@@ -24,29 +25,37 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"ude-offboard {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    def flight_args(sp: argparse.ArgumentParser, default_duration: float) -> None:
+    def flight_args(sp: argparse.ArgumentParser, default_duration: float,
+                    default_output: str) -> None:
         sp.add_argument("--config", default=None,
                         help="vehicle + gains TOML (default: the bundled mambo.toml)")
         sp.add_argument("--preset", default="default", help="gain preset in the config")
         sp.add_argument("--controller", choices=("ude", "hybrid"), default=None)
-        sp.add_argument("--output", choices=("attitude", "actuator"), default="actuator",
-                        help="SET_ATTITUDE_TARGET (outer loop here) or SET_ACTUATOR_CONTROL_TARGET")
+        sp.add_argument("--output", choices=("attitude", "actuator"), default=default_output,
+                        help="SET_ATTITUDE_TARGET (outer loop here; every PX4, ArduPilot) or "
+                        "SET_ACTUATOR_CONTROL_TARGET (PX4 <= 1.13, sim-vehicle); default "
+                        + default_output)
         sp.add_argument("--mission", default="lissajous",
                         help="hover | lissajous | toss | trajectory")
         sp.add_argument("--trajectory", default=None, metavar="FILE.csv",
                         help="CSV (t, x, y, z, yaw) for --mission trajectory")
         sp.add_argument("--duration", type=float, default=default_duration,
-                        help="mission seconds (after take-off)")
+                        help="mission seconds, from the end of take-off and settle (6 s; the "
+                        "Lissajous' 4 s start ramp counts in it)")
         sp.add_argument("--log", default=None, help="MCAP log path")
 
     d = sub.add_parser("demo", help="fly the bundled simulated vehicle over loopback UDP")
-    flight_args(d, 60.0)
+    flight_args(d, 60.0, "actuator")
     d.add_argument("--scenario", default=None, help="scenario TOML (default: case2_wind)")
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--realtime", action="store_true", help="realtime clock instead of lockstep")
 
     f = sub.add_parser("fly", help="fly a PX4/ArduPilot-like vehicle over MAVLink")
-    flight_args(f, 60.0)
+    flight_args(f, 60.0, "attitude")
+    f.add_argument("--setup-timeout", type=float, default=30.0, metavar="S",
+                   help="give up when the vehicle is not flying offboard after S s (default 30)")
+    f.add_argument("--arm-order", choices=("mode_then_arm", "arm_then_mode"), default=None,
+                   help="default: the profile's (mode, then arm)")
     f.add_argument("--connect", required=True, help="mavutil URL, e.g. udpin:0.0.0.0:14540")
     f.add_argument("--profile", choices=("px4", "ardupilot"), default="px4")
 
@@ -93,6 +102,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(format_analysis(result))
             # A gain set that is unstable or short of 40 deg phase margin fails the check.
             return EXIT_OK if result.meets(40.0) else EXIT_FAILED
+        if args.command == "report" and args.window is not None:
+            t0, t1 = args.window
+            if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+                raise ConfigError("--window", "finite T0 < T1 (seconds)", args.window)
         if args.command == "report":
             from ude_offboard.report_cli import report_main
 

@@ -69,6 +69,7 @@ LISSAJOUS_CLOCK_OFFSET_S = PLAN_MISSION_START_S + PLAN_RAMP_S / 2.0
 LISSAJOUS_FULL_RATE_S = PLAN_MISSION_START_S + PLAN_RAMP_S  # mission time
 
 CASE3_SCENARIOS = ("case3_nominal", "case3_coin_step")
+VEHICLE_LOCKSTEP_TIMEOUT_S = 1.0  # wall seconds the vehicle waits for a setpoint per tick
 LAUNCH_ACCEL_M_S2 = 3.0  # the paper's free-fall threshold (toss_recovery.TossParams)
 
 # --noise: white noise at the 200 Hz telemetry rate plus a one-sample (5 ms) delay of every
@@ -123,8 +124,14 @@ def scenario_for(name: str, noise: bool) -> Any:
 
 def fly_lockstep(spec_args: dict[str, Any], scenario: Any, seed: int = 0,
                  status: Callable[[str], None] | None = None,
-                 extra_metadata: dict[str, Any] | None = None) -> Any:
+                 extra_metadata: dict[str, Any] | None = None) -> tuple[Any, dict[str, int]]:
     """runner.fly_simulated in lockstep, with the session clocked by the vehicle's time.
+
+    Returns the runner's FlightResult and the vehicle's counters. The vehicle waits up to
+    VEHICLE_LOCKSTEP_TIMEOUT_S of wall time per tick for a setpoint: it does so once before
+    the setpoint stream starts; a stall of the companion that long in flight would let the
+    vehicle advance without it, which `unanswered_ticks` shows (the run is then flagged as
+    not reproducible).
 
     runner.fly_simulated drives the offboard session from the wall clock, so the vehicle
     time at which the vehicle becomes armed in OFFBOARD (after a >= 1 s setpoint stream, in
@@ -158,12 +165,13 @@ def fly_lockstep(spec_args: dict[str, Any], scenario: Any, seed: int = 0,
             runner = _vehicle_clock_runner(spec, params, link, log, status)
             sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=scenario,
                              vehicle=params.vehicle, lockstep=True, seed=seed,
-                             lockstep_timeout_s=LOCKSTEP_STALE_S)
+                             lockstep_timeout_s=VEHICLE_LOCKSTEP_TIMEOUT_S)
             sim.start()
             try:
-                return runner.run()
+                result = runner.run()
             finally:
                 sim.stop()
+            return result, sim.counters()
     finally:
         if log is not None:
             log.close()
@@ -246,6 +254,11 @@ def read_records(log_path: str | Path) -> list[dict[str, Any]]:
 
 
 # ----------------------------------------------------------------------------- metrics
+def unanswered_ticks(records: Sequence[Mapping[str, Any]]) -> int:
+    """Telemetry ticks of the controlled flight that got no setpoint (0 in a clean run)."""
+    return sum(1 for r in records if r.get("active") and not r.get("sent"))
+
+
 def active_records(records: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
     return [r for r in records if r.get("active")]
 
@@ -327,6 +340,7 @@ def case1_metrics(records: Sequence[Mapping[str, Any]],
         lowest_height_overall_m=-float(lowest_all["pos_ned_m"][2]),
         hold_height_m=hold_h,
         undershoot_below_hold_m=max(0.0, hold_h + float(lowest_all["pos_ned_m"][2])),
+        q_end_wxyz=[float(v) for v in act[-1]["q_wxyz"]],
         window_after_launch_s=list(CASE1_WINDOW_AFTER_LAUNCH_S),
         window_complete=t_end >= w1 - 1e-6,
         table2=table2_metrics(records, (w0, min(w1, t_end))),
@@ -496,6 +510,7 @@ def format_case1(m: Mapping[str, Any], label: str) -> str:
         f"{_f(m['release_height_m'], 3)} m, lowest {_f(m['lowest_height_m'], 3)} m "
         f"{_f(m['lowest_t_after_launch_s'], 2)} s after launch detection, between release "
         "and stage 4)",
+        "attitude at the end q = [" + ", ".join(_f(v, 3) for v in m["q_end_wxyz"]) + "]",
         f"then down to the {_f(m['hold_height_m'], 2)} m hold height: lowest "
         f"{_f(m['lowest_height_overall_m'], 3)} m, undershoot "
         f"{_f(m['undershoot_below_hold_m'] * 1000, 1)} mm",
@@ -574,7 +589,11 @@ def format_result(res: ExperimentResult) -> str:
         body = format_case2(m, label)
     else:
         body = format_case3(m, label)
-    logs = "\n".join(f"log {k}: {v['log']} ({v['reason']})" for k, v in res.flights.items())
+    logs = "\n".join(
+        f"log {k}: {v['log']} ({v['reason']}"
+        + (f"; {v['unanswered_ticks']} ticks unanswered: not reproducible"
+           if v.get("unanswered_ticks") else "") + ")"
+        for k, v in res.flights.items())
     return body + "\n" + logs
 
 
@@ -609,17 +628,23 @@ def run_experiment(case: str, out_dir: str | Path, seed: int = 0, output: str = 
             status(f"flying {fd.name} ({fd.scenario}, {fd.controller}, {output}, "
                    f"{duration:g} s) -> {log}")
         t0 = time.monotonic()
-        fr = fly_lockstep(spec_args, sc, seed=seed,
-                          extra_metadata={"experiment": {"case": case, "flight": fd.name,
-                                                         "noise": noise}})
+        fr, counters = fly_lockstep(spec_args, sc, seed=seed,
+                                    extra_metadata={"experiment": {"case": case,
+                                                                   "flight": fd.name,
+                                                                   "noise": noise}})
         wall = time.monotonic() - t0
+        records = read_records(log)
+        unanswered = unanswered_ticks(records)
         res.flights[fd.name] = {"log": str(log), "scenario": fd.scenario,
                                 "controller": fd.controller, "completed": fr.completed,
-                                "reason": fr.reason, "invalid_steps": fr.invalid_steps}
+                                "reason": fr.reason, "invalid_steps": fr.invalid_steps,
+                                "unanswered_ticks": unanswered,
+                                "lockstep_timeouts": int(counters.get("lockstep_timeouts", 0))}
         if status is not None:
-            status(f"  {fr.reason}, {fr.active_steps} controlled steps, {wall:.1f} s wall")
+            status(f"  {fr.reason}, {fr.active_steps} controlled steps, {wall:.1f} s wall"
+                   + (f", {unanswered} ticks unanswered (not reproducible)"
+                      if unanswered else ""))
         res.ok = res.ok and fr.completed and fr.invalid_steps == 0
-        records = read_records(log)
         if case == "case1":
             res.metrics = case1_metrics(records)
             res.ok = res.ok and bool(res.metrics.get("launch_detected"))

@@ -132,7 +132,7 @@ def plot_positions_euler(s: _Series, path: Path, title: str) -> Path:
         a.plot(s.t[keep], s.pos[keep, i], color=c, lw=1.4, label=name)
         a.plot(s.t[keep], s.pos_ref[keep, i], color=c, lw=0.9, ls="--", label=f"{name} ref")
     a.set_ylabel("position NED (m)")
-    a.set_title(f"(a) positions  {title}", fontsize=10)
+    a.set_title(f"(a) positions  {title}", fontsize=10, pad=14 if s.toss else 6)
     a.legend(ncol=6, fontsize=8, loc="best")
     for i, (name, c) in enumerate(zip(("roll", "pitch", "yaw"),
                                       ("tab:blue", "tab:orange", "tab:green"), strict=True)):
@@ -157,13 +157,14 @@ def plot_quaternion(s: _Series, path: Path, title: str) -> Path:
         ax.plot(s.t, s.q[:, i], color="tab:blue", lw=1.4, label=f"q{i}")
         ax.plot(s.t, s.q_m[:, i], color="tab:red", lw=0.9, ls="--", label=f"q_m{i}")
         ax.set_ylabel(f"q{i} (-)")
-        ax.set_ylim(-1.05, 1.05)
+        if s.toss:  # the whole unit range is visited; elsewhere autoscale to show detail
+            ax.set_ylim(-1.05, 1.05)
         ax.legend(fontsize=8, loc="upper right")
         ax.grid(alpha=0.3)
         _mark_stages(ax, s, i == 0)
         _xlim(ax, s)
     axes[0].set_title(f"unit quaternion (body FRD -> NED) and reference model q_m  {title}",
-                      fontsize=10)
+                      fontsize=10, pad=14 if s.toss else 6)
     axes[-1].set_xlabel("mission time (s)")
     fig.tight_layout()
     return _finish(fig, path)
@@ -174,7 +175,7 @@ def plot_inputs(s: _Series, path: Path, title: str) -> Path:
     fig, (a, b) = plt.subplots(2, 1, figsize=FIG_SIZE_IN, sharex=True)
     a.plot(s.t, s.thrust, color="tab:blue", lw=1.2, label="F")
     a.set_ylabel("thrust F (N)")
-    a.set_title(f"control inputs  {title}", fontsize=10)
+    a.set_title(f"control inputs  {title}", fontsize=10, pad=14 if s.toss else 6)
     a.legend(fontsize=8)
     for i, (name, c) in enumerate(zip(("tau1 (roll)", "tau2 (pitch)", "tau3 (yaw)"),
                                       ("tab:blue", "tab:orange", "tab:green"), strict=True)):
@@ -201,7 +202,8 @@ def plot_errors(s: _Series, path: Path, title: str) -> Path:
         b.plot(s.t[att_keep], s.err_att[att_keep, i], color=c, lw=1.0,
                label=("E_Roll", "E_Pitch", "E_Yaw")[i])
     a.set_ylabel("position error (m)")
-    a.set_title(f"(a) position tracking errors  {title}", fontsize=10)
+    a.set_title(f"(a) position tracking errors  {title}", fontsize=10,
+                pad=14 if s.toss else 6)
     b.set_ylabel("Euler error vs q_m (deg)")
     b.set_xlabel("mission time (s)")
     b.set_title("(b) Euler angle tracking errors (against the reference model q_m)",

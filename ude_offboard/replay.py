@@ -91,7 +91,11 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
         raise LogError(f"{path}: expected 'config' and 'flight' metadata, found "
                        f"{sorted(contents.metadata)}")
     params = params_from_dict(config)
-    spec = FlightSpec(**flight)
+    try:
+        spec = FlightSpec(**flight)
+    except TypeError as e:
+        raise LogError(f"{path}: flight options in the metadata do not match this version: "
+                       f"{e}") from None
     mission, _ = build_mission(spec, params, csv_text=contents.metadata_json("trajectory"))
     cascade = Cascade(params)
     records = [m.value for m in contents.messages("/ude/state") if m.value is not None]
@@ -104,8 +108,8 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
     activated = False
     for _, msg in contents.mavlink("rx"):
         sample = session.on_message(msg, 0.0)
-        if sample is None:
-            continue
+        if sample is None or not sample.usable:
+            continue  # the runner skips unusable ticks the same way
         if k >= len(records):
             break  # the log ends (or was cut) before this step's state was written
         rec = records[k]
@@ -194,6 +198,9 @@ def replay_main(args: argparse.Namespace) -> int:
     res = rerun(args.log)
     if res.note:
         print(res.note)
+    if res.compared == 0 and res.mismatch_count == 0:
+        print(f"replayed {res.steps} steps: no controlled step in the log, nothing to compare")
+        return 1
     print(f"replayed {res.steps} steps, compared {res.compared} commands and "
           f"{res.frames_compared} setpoint frames: "
           + ("all identical" if res.ok else f"{res.mismatch_count} mismatching fields"))

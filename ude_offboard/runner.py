@@ -25,6 +25,7 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,7 +44,8 @@ from ude_offboard.paths import default_config_path
 
 MISSIONS = ("hover", "lissajous", "toss", "trajectory")
 LOCKSTEP_STALE_S = 0.5  # wall-clock staleness bound against a lockstep simulated vehicle
-SILENT_LINK_S = 10.0  # nothing at all received for this long (wall clock): give up
+SILENT_LINK_S = 10.0  # the link went silent for this long (wall clock): give up
+MAX_CLOCK_LEAP_S = 5.0  # a vehicle timestamp further ahead than this is not believed
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,7 @@ class FlightSpec:
     rate_hz: float = 200.0
     stale_s: float = 0.1
     setup_timeout_s: float = 30.0
+    arm_order: str | None = None  # None: the profile's ("mode_then_arm" for PX4)
 
     def __post_init__(self) -> None:
         if self.output not in ("attitude", "actuator"):
@@ -71,9 +74,9 @@ class FlightSpec:
             raise ConfigError("mission", " | ".join(MISSIONS), self.mission)
         if self.mission == "trajectory" and not self.trajectory_csv:
             raise ConfigError("trajectory", "a CSV file for --mission trajectory", None)
-        if not (isinstance(self.duration_s, (int, float)) and self.duration_s > 0
-                and math.isfinite(self.duration_s)):
-            raise ConfigError("duration", "a number of seconds > 0", self.duration_s)
+        for key, value in (("duration", self.duration_s), ("setup-timeout", self.setup_timeout_s)):
+            if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
+                raise ConfigError(key, "a number of seconds > 0", value)
 
 
 def build_mission(spec: FlightSpec, params: ControllerParams, csv_text: str | None = None
@@ -99,9 +102,11 @@ def build_mission(spec: FlightSpec, params: ControllerParams, csv_text: str | No
 
 def read_trajectory(path: Path) -> str:
     try:
-        return path.read_text()
+        return path.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError("trajectory", "a readable CSV file", f"{path}: {e.strerror}") from None
+    except UnicodeDecodeError:
+        raise ConfigError("trajectory", "a UTF-8 text CSV file", f"{path}: binary data") from None
 
 
 @dataclass
@@ -110,6 +115,8 @@ class FlightResult:
     steps: int = 0
     active_steps: int = 0
     invalid_steps: int = 0
+    unusable_samples: int = 0
+    vehicle_seen: bool = False  # any telemetry tick arrived (False: a link problem)
     events: list[dict] = field(default_factory=list)
     completed: bool = False
     stopped_cleanly: bool = False  # the session ended STOPPED (not fail-stopped)
@@ -136,14 +143,15 @@ class Runner:
         self.mission, self.plan_s = build_mission(spec, params)
         self.session = OffboardSession(
             get_profile(spec.profile), params.vehicle,
-            SessionConfig(output=spec.output, rate_hz=spec.rate_hz, stale_s=spec.stale_s),
+            SessionConfig(output=spec.output, rate_hz=spec.rate_hz, stale_s=spec.stale_s,
+                          arm_order=spec.arm_order),
         )
         self.stop_requested = threading.Event()
         self.result = FlightResult(log_path=spec.log_path)
         self._rx_ns: dict[int, int] = {}
         self._t_active: float | None = None
         self._last_status = 0.0
-        self._sent_times: list[float] = []
+        self._sent_times: deque[float] = deque(maxlen=400)
         link.hook = self._on_frame
 
     # -- logging -------------------------------------------------------------------
@@ -188,15 +196,22 @@ class Runner:
                 sample = self.session.on_message(msg, now)
                 if sample is not None:
                     self._step(sample, msg, now)
+            if self.session.vehicle_id is not None:
+                self.result.vehicle_seen = True
             self._send(self.session.tick(self._now(time.monotonic())))
             self._events()
             self._rx_ns.clear()
             if self.session.done:
                 break
             if stopping_since is None and self._t_active is None and wall > setup_deadline:
-                self.result.reason = f"vehicle not active after {self.spec.setup_timeout_s:g} s"
+                self.result.reason = (
+                    f"vehicle not active after {self.spec.setup_timeout_s:g} s"
+                    if self.result.vehicle_seen else
+                    f"no vehicle heard on {self.spec.connect} in {self.spec.setup_timeout_s:g} s")
                 self.stop_requested.set()
-            if wall - last_rx > SILENT_LINK_S:
+            if stopping_since is not None and not self.result.vehicle_seen:
+                break  # nobody to tell
+            if self.result.vehicle_seen and wall - last_rx > SILENT_LINK_S:
                 self.result.reason = self.result.reason or (
                     f"nothing received from the vehicle for {SILENT_LINK_S:g} s")
                 break
@@ -215,7 +230,11 @@ class Runner:
         if t is None:
             t_us = getattr(msg, "time_usec", None)
             t = t_us * 1e-6 if t_us is not None else None
-        if t is not None and msg.get_srcComponent() == 1 and t > self._vehicle_t_s:
+        vid = self.session.vehicle_id
+        if t is None or vid is None or (msg.get_srcSystem(), msg.get_srcComponent()) != vid:
+            return
+        # Forward only, and not by leaps: one stray timestamp must not freeze the clock.
+        if self._vehicle_t_s < t < self._vehicle_t_s + MAX_CLOCK_LEAP_S or self._vehicle_t_s == 0:
             self._vehicle_t_s = t
 
     def _send(self, out: list) -> None:
@@ -223,6 +242,12 @@ class Runner:
             self.link.send(m)
 
     def _step(self, sample: Any, msg: Any, now: float) -> None:
+        if not sample.usable:
+            # A tick with stale or inconsistent parts (a late position, a clock reset): it
+            # neither drives the controller nor the mission clock, and the session sends
+            # nothing for it. Counted; replay skips it the same way.
+            self.result.unusable_samples += 1
+            return
         self.result.steps += 1
         meas: Measurement = sample.meas
         session = self.session
@@ -312,10 +337,9 @@ class Runner:
             err = "|e|       - mm"
         stage = getattr(self.mission, "stage_name", "") if active else self.session.state.name
         rate = 0.0
-        recent = [t for t in self._sent_times[-400:] if t > sample.t_s - 1.0]
+        recent = [t for t in self._sent_times if t > sample.t_s - 1.0]
         if len(recent) > 1:
             rate = (len(recent) - 1) / max(recent[-1] - recent[0], 1e-9)
-        self._sent_times = self._sent_times[-400:]
         self.status(f"t {sample.t_s:7.2f} s  stage {stage:<10} {err}  setpoints {rate:5.1f} Hz")
 
 
@@ -344,6 +368,7 @@ def fly(spec: FlightSpec, params: ControllerParams | None = None,
 
     `on_link_open` runs once the link is listening (the demo starts its vehicle there)."""
     params = params or resolve_params(spec.config_path, spec.preset, spec.controller)
+    build_mission(spec, params)  # a bad mission fails here, before any log is (over)written
     log = None
     if spec.log_path:
         meta = log_metadata(spec, params, extra_metadata)
@@ -389,6 +414,8 @@ def spec_from_args(args: Any, connect: str) -> FlightSpec:
         trajectory_csv=args.trajectory, duration_s=args.duration, config_path=args.config,
         preset=args.preset, controller=args.controller,
         profile=getattr(args, "profile", "px4"), log_path=args.log,
+        arm_order=getattr(args, "arm_order", None),
+        setup_timeout_s=getattr(args, "setup_timeout", 30.0),
     )
 
 
@@ -473,11 +500,21 @@ def fly_main(args: Any) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
 
+    live = sys.stdout.isatty()
+
     def status(line: str) -> None:
-        print(line, flush=True)
+        # On a terminal the periodic status rewrites one line; events get lines of their own.
+        if live and not line.startswith("["):
+            print("\r" + line.ljust(100), end="", flush=True)
+        else:
+            print(("\n" if live else "") + line, flush=True)
 
     res = fly(spec, status=status, stop_event=stop)
+    if live:
+        print()
     print(f"flight finished: {res.reason}", flush=True)
+    if not res.vehicle_seen:
+        return 3  # a link error: nothing usable ever came from the vehicle
     if spec.log_path:
         from ude_offboard.report import format_report
         from ude_offboard.report_cli import report_from_log

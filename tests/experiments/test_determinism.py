@@ -17,6 +17,10 @@ def test_cli_rerun_gives_the_same_table(case1, tmp_path, capsys) -> None:
     rc = main(["experiment", "case1", "--seed", "0", "--out", str(tmp_path), "--json"])
     assert rc == 0
     again = json.loads(capsys.readouterr().out)
+    # A stall of this process long enough for the vehicle to advance on its own would
+    # make any run irreproducible: say so rather than report a spurious difference.
+    for run in (again, case1.as_dict()):
+        assert all(f["unanswered_ticks"] == 0 for f in run["flights"].values())
     assert again["metrics"] == case1.as_dict()["metrics"]
     # The text table too (the log lines name different directories).
     text = (tmp_path / "case1_ideal_actuator_s0.txt").read_text()

@@ -117,3 +117,11 @@ def test_cli_parser() -> None:
     assert (b.output, b.out, b.seed, b.noise) == ("actuator", "experiments_out", 0, False)
     with pytest.raises(SystemExit):
         _parser().parse_args(["experiment", "case4"])
+
+
+def test_unanswered_ticks_counts_only_the_controlled_flight() -> None:
+    from ude_offboard.experiments import unanswered_ticks
+
+    recs = [{"active": False, "sent": False}, {"active": True, "sent": True},
+            {"active": True, "sent": False}, {"active": False, "sent": True}]
+    assert unanswered_ticks(recs) == 1

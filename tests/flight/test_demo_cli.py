@@ -56,3 +56,31 @@ def test_analyze_passes_default_and_fails_paper() -> None:
     assert bad.returncode == 1
     x_row = next(ln for ln in bad.stdout.splitlines() if ln.startswith("x "))
     assert "NO" in x_row
+
+
+def test_fly_without_a_vehicle_is_a_link_error(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path / "none.mcap"
+    p = subprocess.run([*_cli(), "fly", "--connect", f"udpin:127.0.0.1:{port}",
+                        "--setup-timeout", "1.5", "--log", str(log)],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "no vehicle heard" in p.stdout
+
+
+def test_bad_inputs_are_usage_errors_and_leave_logs_alone(tmp_path: Path) -> None:
+    old = tmp_path / "demo.mcap"
+    old.write_bytes(b"an earlier flight")
+    traj = tmp_path / "t.csv"
+    traj.write_bytes(b"\xff\xfe\x00garbage")
+    p = subprocess.run([*_cli(), "demo", "--mission", "trajectory", "--trajectory", str(traj),
+                        "--log", str(old)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "trajectory" in p.stderr
+    assert old.read_bytes() == b"an earlier flight"
+    p = subprocess.run([*_cli(), "report", str(old), "--window", "5", "1"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--window" in p.stderr

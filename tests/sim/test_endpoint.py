@@ -151,8 +151,11 @@ def _count(c, name: str, ticks: int) -> int:
     got = c.fly(ticks + 20)
     t0 = got[10].time_boot_ms
     t1 = t0 + ticks * 5
-    return sum(1 for m in c.messages
-               if m.get_type() == name and t0 <= m.time_boot_ms < t1)
+
+    def stamp_ms(m) -> int:
+        return m.time_usec // 1000 if name == "HIGHRES_IMU" else m.time_boot_ms
+
+    return sum(1 for m in c.messages if m.get_type() == name and t0 <= stamp_ms(m) < t1)
 
 
 def test_set_message_interval_and_get(lockstep_pair):
