@@ -5,7 +5,8 @@ PX4-like `Autopilot` and speaks MAVLink as PX4 does (PX4_COMPAT.md): sysid 1 com
 HEARTBEAT 1 Hz, telemetry streams at PX4-style rates honouring SET_MESSAGE_INTERVAL,
 every COMMAND_LONG / COMMAND_INT answered with a COMMAND_ACK addressed to its sender,
 the PARAM protocol, REQUEST_MESSAGE. Each control tick sends HIGHRES_IMU,
-LOCAL_POSITION_NED and ATTITUDE_QUATERNION (last), all stamped with the same vehicle time.
+LOCAL_POSITION_NED and ATTITUDE_QUATERNION (last), all stamped with the same vehicle time;
+the frames of one tick travel in one UDP datagram (PX4 also packs frames per datagram).
 
 Clocks:
 - realtime: ticks at the control rate on the wall clock (physics sub-steps inside Plant);
@@ -15,8 +16,8 @@ Clocks:
   companion still trips the offboard-loss failsafe. A tick whose telemetry has no
   ATTITUDE_QUATERNION (its rate lowered by SET_MESSAGE_INTERVAL) does not wait. Only
   datagrams up to the one holding that setpoint are consumed in the tick, so with a fixed
-  seed and a companion that answers every tick a run is deterministic (no wall-clock field in any message; MAVLink seq
-  counts from 0).
+  seed and a companion that answers every tick a run is deterministic (no wall-clock field
+  in any message; MAVLink seq counts from 0).
 
 Each datagram is parsed on its own (the parser state is reset before it): a datagram that
 is not a whole number of valid frames is dropped and counted in `rx_malformed`, and cannot

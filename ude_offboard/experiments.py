@@ -21,8 +21,9 @@ Attitude errors are the ZYX Euler-angle differences (report.euler_errors_deg) ag
 (the reference model's output, eq 14, which the attitude UDE (15)-(31) tracks) and against
 q_r (the thrust-vectoring target of eq 13), labelled as such.
 
-Determinism: the companion's session is clocked by the vehicle's time (see
-`fly_lockstep`), so with a given seed every flight, and every table, is the same run to run.
+Determinism: in lockstep the companion's offboard session runs on the vehicle's clock
+(runner.fly_simulated), so with a given seed every flight, and every table, is the same run
+to run.
 
 Pure helpers (tables from `/ude/state` records, formatting, JSON) are separate from the
 flying; they take the records as plain dicts.
@@ -69,7 +70,6 @@ LISSAJOUS_CLOCK_OFFSET_S = PLAN_MISSION_START_S + PLAN_RAMP_S / 2.0
 LISSAJOUS_FULL_RATE_S = PLAN_MISSION_START_S + PLAN_RAMP_S  # mission time
 
 CASE3_SCENARIOS = ("case3_nominal", "case3_coin_step")
-VEHICLE_LOCKSTEP_TIMEOUT_S = 1.0  # wall seconds the vehicle waits for a setpoint per tick
 LAUNCH_ACCEL_M_S2 = 3.0  # the paper's free-fall threshold (toss_recovery.TossParams)
 
 # --noise: white noise at the 200 Hz telemetry rate plus a one-sample (5 ms) delay of every
@@ -120,129 +120,6 @@ def scenario_for(name: str, noise: bool) -> Any:
     if noise:
         sc = dataclasses.replace(sc, sensors=SensorParams(**NOISE_SENSORS))
     return sc
-
-
-def fly_lockstep(spec_args: dict[str, Any], scenario: Any, seed: int = 0,
-                 status: Callable[[str], None] | None = None,
-                 extra_metadata: dict[str, Any] | None = None) -> tuple[Any, dict[str, int]]:
-    """runner.fly_simulated in lockstep, with the session clocked by the vehicle's time.
-
-    Returns the runner's FlightResult and the vehicle's counters. The vehicle waits up to
-    VEHICLE_LOCKSTEP_TIMEOUT_S of wall time per tick for a setpoint: it does so once before
-    the setpoint stream starts; a stall of the companion that long in flight would let the
-    vehicle advance without it, which `unanswered_ticks` shows (the run is then flagged as
-    not reproducible).
-
-    runner.fly_simulated drives the offboard session from the wall clock, so the vehicle
-    time at which the vehicle becomes armed in OFFBOARD (after a >= 1 s setpoint stream, in
-    wall AND vehicle time) depends on how fast the machine runs; the scenario's clock (wind
-    gusts, sensor noise draws, the Case III torque step) starts at vehicle boot, so tables
-    would differ in their last digits between runs. Here the session's `now` is the latest
-    vehicle time received; the wall clock only bounds the run (no message for
-    `LOCKSTEP_STALE_S` x 10 s: stop). Everything else (link, session, cascade, log records)
-    is the runner's.
-    """
-    from sim_vehicle.endpoint import SimVehicle
-    from ude_offboard.link import Link
-    from ude_offboard.log import FlightLogWriter
-    from ude_offboard.runner import (
-        LOCKSTEP_STALE_S,
-        FlightSpec,
-        log_metadata,
-        resolve_params,
-    )
-
-    port = _free_udp_port()
-    spec = FlightSpec(connect=f"udpin:127.0.0.1:{port}",
-                      **{"stale_s": LOCKSTEP_STALE_S, **spec_args})
-    params = resolve_params(spec.config_path, spec.preset, spec.controller)
-    sim_meta = {"scenario": scenario.as_dict(), "seed": seed, "lockstep": True,
-                "session_clock": "vehicle"}
-    meta = log_metadata(spec, params, {"simulation": sim_meta, **(extra_metadata or {})})
-    log = FlightLogWriter(spec.log_path, json_metadata=meta) if spec.log_path else None
-    try:
-        with Link(spec.connect) as link:
-            runner = _vehicle_clock_runner(spec, params, link, log, status)
-            sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=scenario,
-                             vehicle=params.vehicle, lockstep=True, seed=seed,
-                             lockstep_timeout_s=VEHICLE_LOCKSTEP_TIMEOUT_S)
-            sim.start()
-            try:
-                result = runner.run()
-            finally:
-                sim.stop()
-            return result, sim.counters()
-    finally:
-        if log is not None:
-            log.close()
-
-
-def _free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _vehicle_clock_runner(spec: Any, params: Any, link: Any, log: Any,
-                          status: Callable[[str], None] | None) -> Any:
-    from ude_offboard.runner import LOCKSTEP_STALE_S, Runner
-
-    silent_s = 10.0 * LOCKSTEP_STALE_S
-
-    class VehicleClockRunner(Runner):
-        """Runner.run with `now` = the latest vehicle time (time_boot_ms / time_usec)."""
-
-        vehicle_t_s = 0.0
-
-        def _clock(self, msg: Any) -> None:
-            t = getattr(msg, "time_boot_ms", None)
-            if t is not None:
-                self.vehicle_t_s = max(self.vehicle_t_s, t * 1e-3)
-            else:
-                t = getattr(msg, "time_usec", None)
-                if t is not None:
-                    self.vehicle_t_s = max(self.vehicle_t_s, t * 1e-6)
-
-        def run(self) -> Any:
-            wall_deadline = time.monotonic() + self.spec.setup_timeout_s
-            last_rx = time.monotonic()
-            stopping_since: float | None = None
-            while True:
-                wall = time.monotonic()
-                if self.stop_requested.is_set() and stopping_since is None:
-                    stopping_since = wall
-                    self.result.reason = self.result.reason or "stopped"
-                    self._send(self.session.stop(self.vehicle_t_s))
-                msgs = self.link.recv(timeout_s=0.02)
-                wall = time.monotonic()
-                if msgs:
-                    last_rx = wall
-                for msg in msgs:
-                    self._clock(msg)
-                    sample = self.session.on_message(msg, self.vehicle_t_s)
-                    if sample is not None:
-                        self._step(sample, msg, self.vehicle_t_s)
-                self._send(self.session.tick(self.vehicle_t_s))
-                self._events()
-                self._rx_ns.clear()
-                if self.session.done:
-                    break
-                if stopping_since is not None and wall - stopping_since > silent_s:
-                    break  # the landing request went unanswered: leave it to the vehicle
-                if stopping_since is None:
-                    if self._t_active is None and wall > wall_deadline:
-                        self.result.reason = (f"vehicle not active after "
-                                              f"{self.spec.setup_timeout_s:g} s")
-                        self.stop_requested.set()
-                    elif wall - last_rx > silent_s:
-                        self.result.reason = f"no message from the vehicle for {silent_s:g} s"
-                        self.stop_requested.set()
-            self._events()
-            return self.result
-
-    return VehicleClockRunner(spec, params, link, log, status)
 
 
 def read_records(log_path: str | Path) -> list[dict[str, Any]]:
@@ -608,7 +485,13 @@ def run_experiment(case: str, out_dir: str | Path, seed: int = 0, output: str = 
                    durations: Mapping[str, float] | None = None) -> ExperimentResult:
     """Fly every flight of a case, write their logs to out_dir, compute the metrics.
 
-    `durations` overrides the mission seconds per case (tests fly shorter flights)."""
+    Each flight is runner.fly_simulated in lockstep (its offboard session then runs on the
+    vehicle's clock). `durations` overrides the mission seconds per case (tests fly shorter
+    flights). A telemetry tick of the controlled flight left unanswered (`unanswered_ticks`,
+    a stall of this process longer than the vehicle's lockstep timeout) would make the run
+    irreproducible: it is counted and shown."""
+    from ude_offboard.runner import fly_simulated
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tag = f"{'noisy' if noise else 'ideal'}_{output}_s{seed}"
@@ -628,18 +511,16 @@ def run_experiment(case: str, out_dir: str | Path, seed: int = 0, output: str = 
             status(f"flying {fd.name} ({fd.scenario}, {fd.controller}, {output}, "
                    f"{duration:g} s) -> {log}")
         t0 = time.monotonic()
-        fr, counters = fly_lockstep(spec_args, sc, seed=seed,
-                                    extra_metadata={"experiment": {"case": case,
-                                                                   "flight": fd.name,
-                                                                   "noise": noise}})
+        fr = fly_simulated(spec_args, sc, seed=seed, lockstep=True,
+                           extra_metadata={"experiment": {"case": case, "flight": fd.name,
+                                                          "noise": noise}})
         wall = time.monotonic() - t0
         records = read_records(log)
         unanswered = unanswered_ticks(records)
         res.flights[fd.name] = {"log": str(log), "scenario": fd.scenario,
                                 "controller": fd.controller, "completed": fr.completed,
                                 "reason": fr.reason, "invalid_steps": fr.invalid_steps,
-                                "unanswered_ticks": unanswered,
-                                "lockstep_timeouts": int(counters.get("lockstep_timeouts", 0))}
+                                "unanswered_ticks": unanswered}
         if status is not None:
             status(f"  {fr.reason}, {fr.active_steps} controlled steps, {wall:.1f} s wall"
                    + (f", {unanswered} ticks unanswered (not reproducible)"

@@ -273,7 +273,7 @@ def plot_overlay(flights: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: st
             if not ref_drawn:
                 pa.plot(s.t, s.pos_ref[:, i], color="k", lw=0.8, ls="--", label="reference")
                 ref_drawn = True
-            ea.plot(s.t, s.euler_r[:, i], color=st["color"], lw=0.6, ls="--",
+            ea.plot(s.t, s.euler_r[:, i], color=st["color"], lw=0.5, ls="--", alpha=0.6,
                     label=f"{st['label']}: of q_r")
         pa.set_ylabel(f"{'xyz'[i]} (m)")
         ea.set_ylabel(f"{('roll', 'pitch', 'yaw')[i]} (deg)")

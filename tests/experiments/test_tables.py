@@ -125,3 +125,14 @@ def test_unanswered_ticks_counts_only_the_controlled_flight() -> None:
     recs = [{"active": False, "sent": False}, {"active": True, "sent": True},
             {"active": True, "sent": False}, {"active": False, "sent": True}]
     assert unanswered_ticks(recs) == 1
+
+
+def test_plots_without_matplotlib_say_what_to_install(monkeypatch) -> None:
+    import sys
+
+    from ude_offboard import plots
+    from ude_offboard.errors import ConfigError
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    with pytest.raises(ConfigError, match=r"ude-offboard\[plot\]"):
+        plots.plot_records([], "unused", "x")
