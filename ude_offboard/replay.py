@@ -108,7 +108,7 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
     activated = False
     for _, msg in contents.mavlink("rx"):
         sample = session.on_message(msg, 0.0)
-        if sample is None or not sample.usable:
+        if sample is None or not sample.new_tick:
             continue  # the runner skips unusable ticks the same way
         if k >= len(records):
             break  # the log ends (or was cut) before this step's state was written

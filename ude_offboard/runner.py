@@ -242,10 +242,10 @@ class Runner:
             self.link.send(m)
 
     def _step(self, sample: Any, msg: Any, now: float) -> None:
-        if not sample.usable:
-            # A tick with stale or inconsistent parts (a late position, a clock reset): it
-            # neither drives the controller nor the mission clock, and the session sends
-            # nothing for it. Counted; replay skips it the same way.
+        if not sample.new_tick:
+            # A tick with stale or inconsistent parts (a late position, a clock reset, a
+            # corrupt quaternion) or a repeat of the last one: it neither drives the
+            # controller nor the mission clock. Counted; replay skips it the same way.
             self.result.unusable_samples += 1
             return
         self.result.steps += 1

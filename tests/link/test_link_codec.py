@@ -190,8 +190,13 @@ def test_flags_for_missing_parts_nonfinite_reset_and_repeat():
     a.feed(lpn(1000))
     s = a.feed(aq(1000))
     assert codec.REPEAT in s.flags and s.dt_s == 0.0 and s.usable  # no IMU is not fatal
+    assert not s.new_tick  # but a repeat is not worth a control step
     s = a.feed(aq(1005, q=(math.nan, 0.0, 0.0, 0.0)))
     assert codec.NONFINITE in s.flags and not s.usable
+    s = a.feed(aq(1010, q=(0.5, 0.0, 0.0, 0.0)))  # |q| = 0.5: a corrupt source
+    assert codec.NONUNIT in s.flags and not s.usable and not s.new_tick
+    s = a.feed(aq(1015, q=(0.0, 0.0, 0.0, 1.05)))  # within tolerance: normalized later
+    assert codec.NONUNIT not in s.flags and s.usable and s.new_tick
     s = a.feed(aq(500))
     assert codec.TIME_RESET in s.flags and s.dt_s == 0.0 and not s.usable
 

@@ -31,7 +31,8 @@ from ude_offboard.link.profiles import VehicleProfile
 
 ATTITUDE_SOURCES = ("ATTITUDE_QUATERNION", "ATTITUDE")
 
-# Sample flags. The first four make a sample unusable for control.
+# Sample flags. NO_POSITION, POSITION_STALE, NONFINITE, TIME_RESET and NONUNIT make a sample
+# unusable for control.
 NO_POSITION = "no_position"          # no LOCAL_POSITION_NED yet
 POSITION_STALE = "position_stale"    # the latest one is older than position_max_age_s
 NONFINITE = "nonfinite"              # a received field is NaN/inf
@@ -39,7 +40,9 @@ TIME_RESET = "time_reset"            # the vehicle clock went backwards (reboot)
 NO_IMU = "no_imu"                    # no HIGHRES_IMU yet (accel is the 1 g default)
 IMU_STALE = "imu_stale"              # the latest one is older than imu_max_age_s
 REPEAT = "repeat"                    # same attitude timestamp as the previous tick (dt_s = 0)
-UNUSABLE_FLAGS = frozenset({NO_POSITION, POSITION_STALE, NONFINITE, TIME_RESET})
+NONUNIT = "nonunit"                  # the attitude quaternion's norm is off by more than 0.1
+UNUSABLE_FLAGS = frozenset({NO_POSITION, POSITION_STALE, NONFINITE, TIME_RESET, NONUNIT})
+NONUNIT_TOLERANCE = 0.1  # estimators send unit quaternions; far off means a corrupt source
 
 _UNIX_USEC = 10**15  # a HIGHRES_IMU time_usec past this is UNIX time, not time since boot
 
@@ -62,6 +65,11 @@ class TelemetrySample:
     @property
     def usable(self) -> bool:
         return not (self.flags & UNUSABLE_FLAGS)
+
+    @property
+    def new_tick(self) -> bool:
+        """Usable and later than the previous tick: worth one control step (dt_s > 0)."""
+        return self.usable and REPEAT not in self.flags
 
 
 def _finite(*values: float) -> bool:
@@ -152,6 +160,8 @@ class TelemetryAssembler:
         meas = Measurement(self._pos, self._vel, q, omega, self._accel)
         if not meas.is_finite():
             flags.add(NONFINITE)
+        elif abs(math.sqrt(sum(c * c for c in q)) - 1.0) > NONUNIT_TOLERANCE:
+            flags.add(NONUNIT)
         sample = TelemetrySample(
             seq=self._seq, t_s=ms * 1e-3, dt_s=dt_s, time_boot_ms=ms,
             position_time_boot_ms=self._pos_ms, imu_time_usec=self._imu_us, meas=meas,
