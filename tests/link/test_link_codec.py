@@ -197,6 +197,8 @@ def test_flags_for_missing_parts_nonfinite_reset_and_repeat():
     assert codec.NONUNIT in s.flags and not s.usable and not s.new_tick
     s = a.feed(aq(1015, q=(0.0, 0.0, 0.0, 1.05)))  # within tolerance: normalized later
     assert codec.NONUNIT not in s.flags and s.usable and s.new_tick
+    s = a.feed(aq(4_000_000))  # a leap of an hour: a bad stamp or a long dropout
+    assert codec.TIME_JUMP in s.flags and not s.usable
     s = a.feed(aq(500))
     assert codec.TIME_RESET in s.flags and s.dt_s == 0.0 and not s.usable
 
@@ -210,3 +212,33 @@ def test_attitude_fallback_from_euler_message():
     assert s.meas.q_wxyz == pytest.approx(quat.from_euler_zyx(f32(0.1), f32(-0.2), f32(0.3)))
     with pytest.raises(ValueError, match="attitude_source"):
         TelemetryAssembler(attitude_source="GPS")
+
+
+def test_stray_stamps_and_bad_parts_spoil_at_most_their_own_tick():
+    a = TelemetryAssembler()
+    for ms in (1000, 1005):
+        a.feed(lpn(ms))
+        a.feed(imu(ms))
+        assert a.feed(aq(ms)).new_tick
+    # One attitude stamped an hour ahead: that tick is skipped, the clock stays...
+    s = a.feed(aq(3_601_005))
+    assert codec.TIME_JUMP in s.flags and not s.usable
+    a.feed(lpn(1010))
+    s = a.feed(aq(1010))
+    assert s.new_tick and s.dt_s == pytest.approx(0.005)
+    # ...while a real dropout (the vehicle goes on from the new time) is believed once the
+    # next tick continues from it; control resumes on the tick after.
+    usable = []
+    for ms in (5000, 5005, 5010, 5015):
+        a.feed(lpn(ms))
+        a.feed(imu(ms))
+        usable.append(a.feed(aq(ms)).new_tick)
+    assert usable == [False, False, True, True]
+    rejected = a.rejected  # positions stamped ahead of the attitude clock in the meantime
+    # A NaN or far-future position is dropped and counted: the last good one stays.
+    nan = float("nan")
+    a.feed(lpn(5020, pos=(nan, nan, nan)))
+    a.feed(lpn(9_999_999, pos=(9.0, 9.0, 9.0)))
+    assert a.rejected == rejected + 2
+    s = a.feed(aq(5020))
+    assert s.new_tick and s.meas.pos_ned_m == (1.0, 2.0, -3.0) and s.position_age_s == 0.005

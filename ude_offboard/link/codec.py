@@ -31,8 +31,8 @@ from ude_offboard.link.profiles import VehicleProfile
 
 ATTITUDE_SOURCES = ("ATTITUDE_QUATERNION", "ATTITUDE")
 
-# Sample flags. NO_POSITION, POSITION_STALE, NONFINITE, TIME_RESET and NONUNIT make a sample
-# unusable for control.
+# Sample flags. NO_POSITION, POSITION_STALE, NONFINITE, TIME_RESET, TIME_JUMP and NONUNIT
+# make a sample unusable for control.
 NO_POSITION = "no_position"          # no LOCAL_POSITION_NED yet
 POSITION_STALE = "position_stale"    # the latest one is older than position_max_age_s
 NONFINITE = "nonfinite"              # a received field is NaN/inf
@@ -41,7 +41,10 @@ NO_IMU = "no_imu"                    # no HIGHRES_IMU yet (accel is the 1 g defa
 IMU_STALE = "imu_stale"              # the latest one is older than imu_max_age_s
 REPEAT = "repeat"                    # same attitude timestamp as the previous tick (dt_s = 0)
 NONUNIT = "nonunit"                  # the attitude quaternion's norm is off by more than 0.1
-UNUSABLE_FLAGS = frozenset({NO_POSITION, POSITION_STALE, NONFINITE, TIME_RESET, NONUNIT})
+TIME_JUMP = "time_jump"              # the vehicle clock leapt forward by more than MAX_GAP_S
+UNUSABLE_FLAGS = frozenset({NO_POSITION, POSITION_STALE, NONFINITE, TIME_RESET, TIME_JUMP,
+                            NONUNIT})
+MAX_GAP_S = 1.0  # a longer gap between ticks is a dropout or a bad stamp: no control step on it
 NONUNIT_TOLERANCE = 0.1  # estimators send unit quaternions; far off means a corrupt source
 
 _UNIX_USEC = 10**15  # a HIGHRES_IMU time_usec past this is UNIX time, not time since boot
@@ -101,15 +104,27 @@ class TelemetryAssembler:
         self._accel: tuple[float, float, float] = (0.0, 0.0, -9.81)
         self._imu_us: int | None = None
         self._imu_fresh = False  # an IMU message arrived since the previous tick
+        self._jump_ms: int | None = None  # a forward leap not yet confirmed by the next tick
+        self.rejected = 0  # position/IMU parts with non-finite or far-future fields, dropped
 
     def feed(self, msg: Any) -> TelemetrySample | None:
         kind = msg.get_type()
+        # A part that cannot be right (non-finite, or stamped far ahead of the attitude
+        # clock) is dropped rather than let it spoil the next tick: the last good part
+        # stays and ages, so a lasting fault still shows as a stale part.
         if kind == "LOCAL_POSITION_NED":
+            ms = int(msg.time_boot_ms)
+            if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz) or self._ahead(ms):
+                self.rejected += 1
+                return None
             self._pos = (msg.x, msg.y, msg.z)
             self._vel = (msg.vx, msg.vy, msg.vz)
-            self._pos_ms = int(msg.time_boot_ms)
+            self._pos_ms = ms
             return None
         if kind == "HIGHRES_IMU":
+            if not _finite(msg.xacc, msg.yacc, msg.zacc):
+                self.rejected += 1
+                return None
             self._accel = (msg.xacc, msg.yacc, msg.zacc)
             self._imu_us = int(msg.time_usec)
             self._imu_fresh = True
@@ -124,6 +139,9 @@ class TelemetryAssembler:
         omega = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         return self._complete(int(msg.time_boot_ms), q, omega)
 
+    def _ahead(self, ms: int) -> bool:
+        return self._last_ms is not None and ms > self._last_ms + MAX_GAP_S * 1000
+
     def _complete(self, ms: int, q: tuple[float, float, float, float],
                   omega: tuple[float, float, float]) -> TelemetrySample:
         flags: set[str] = set()
@@ -136,7 +154,16 @@ class TelemetryAssembler:
             dt_s = (ms - last) * 1e-3
             if ms == last:
                 flags.add(REPEAT)
-        self._last_ms = ms
+            elif dt_s > MAX_GAP_S:
+                flags.add(TIME_JUMP)
+        if TIME_JUMP in flags and not (
+                self._jump_ms is not None and 0 <= ms - self._jump_ms <= MAX_GAP_S * 1000):
+            # Believe a leap only once the next tick continues from it (a real dropout);
+            # a single stray stamp then leaves the clock where it was.
+            self._jump_ms = ms
+        else:
+            self._jump_ms = None
+            self._last_ms = ms
 
         if self._pos_ms is None:
             pos_age = math.inf

@@ -1,0 +1,117 @@
+"""The link from the vehicle misbehaves: duplicated, truncated, garbage and spoofed datagrams.
+
+A UDP relay between the simulated vehicle and the companion duplicates some datagrams,
+truncates some, injects random bytes, and forges telemetry with a far-future timestamp
+and NaN fields. The flight must carry on: bad frames counted, odd ticks skipped, tracking
+unharmed.
+"""
+
+from __future__ import annotations
+
+import random
+import socket
+import threading
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ude_offboard.config import load_params
+from ude_offboard.paths import default_config_path, scenario_path
+from ude_offboard.report_cli import report_from_log
+from ude_offboard.runner import LOCKSTEP_STALE_S, FlightSpec, fly
+
+
+class Relay:
+    """vehicle -> (mangled) -> companion, companion -> vehicle, on loopback."""
+
+    def __init__(self, companion_port: int, seed: int = 5) -> None:
+        self.rng = random.Random(seed)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.companion = ("127.0.0.1", companion_port)
+        self.vehicle: tuple[str, int] | None = None
+        self.mangled = 0
+        self.forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._run, daemon=True)
+        self._t.start()
+
+    def _forge(self) -> bytes:
+        kind = self.rng.randrange(3)
+        if kind == 0:  # telemetry from the far future
+            m = self.forger.attitude_quaternion_encode(4_000_000_000, 1, 0, 0, 0, 0, 0, 0)
+        elif kind == 1:  # NaN position
+            nan = float("nan")
+            m = self.forger.local_position_ned_encode(4_000_000_000, nan, nan, nan, 0, 0, 0)
+        else:  # a quaternion of norm 0.3
+            m = self.forger.attitude_quaternion_encode(4_000_000_000, 0.3, 0, 0, 0, 0, 0, 0)
+        return bytes(m.pack(self.forger))
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            if addr == self.companion:
+                if self.vehicle is not None:
+                    self.sock.sendto(data, self.vehicle)
+                continue
+            self.vehicle = addr
+            r = self.rng.random()
+            if r < 0.02:
+                self.sock.sendto(data, self.companion)  # duplicated
+            elif r < 0.04:
+                self.sock.sendto(data[: self.rng.randrange(1, max(2, len(data)))], self.companion)
+                self.mangled += 1
+            elif r < 0.06:
+                self.sock.sendto(self.rng.randbytes(self.rng.randrange(1, 300)), self.companion)
+                self.mangled += 1
+            elif r < 0.07:
+                self.sock.sendto(self._forge(), self.companion)
+                self.mangled += 1
+            self.sock.sendto(data, self.companion)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._t.join(2)
+        self.sock.close()
+
+
+def test_flight_survives_a_hostile_link(tmp_path) -> None:
+    from sim_vehicle.endpoint import SimVehicle
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    log = tmp_path / "hostile.mcap"
+    spec = FlightSpec(connect=f"udpin:127.0.0.1:{port}", mission="hover", duration_s=8.0,
+                      output="actuator", log_path=str(log), stale_s=LOCKSTEP_STALE_S)
+    params = load_params(default_config_path())
+    relay = Relay(port)
+    sims: list[SimVehicle] = []
+    links = []
+
+    def start(link) -> None:
+        links.append(link)
+        sim = SimVehicle(f"udpout:127.0.0.1:{relay.port}", scenario=str(scenario_path("hover")),
+                         vehicle=params.vehicle, lockstep=True, lockstep_timeout_s=0.1)
+        sim.start()
+        sims.append(sim)
+
+    try:
+        res = fly(spec, params, on_link_open=start, session_clock="vehicle")
+        counters = links[0].counters
+    finally:
+        for sim in sims:
+            sim.stop()
+        relay.close()
+    assert relay.mangled > 20
+    assert res.completed, res.reason
+    assert res.invalid_steps == 0
+    assert res.unusable_samples > 0  # forged and duplicated ticks were seen and skipped
+    assert counters.rx_bad > 0  # garbage and truncated frames were counted
+    rep = report_from_log(str(log))
+    assert rep.samples > 0.9 * 8 * 200  # the whole hover, not cut short by a forged clock
+    assert max(rep.rmse_pos_m) < 0.005
