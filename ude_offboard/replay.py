@@ -106,6 +106,7 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
     session = OffboardSession(profile, params.vehicle, SessionConfig(output=spec.output))
     k = 0
     activated = False
+    t_active = 0.0
     for _, msg in contents.mavlink("rx"):
         sample = session.on_message(msg, 0.0)
         if sample is None or not sample.new_tick:
@@ -123,8 +124,16 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
             continue
         if not activated:
             activated = True
+            t_active = sample.t_s
             cascade.reset()
-        ref = mission.reference(rec["t_mission_s"], sample.meas)
+        # The mission clock is recomputed from the vehicle's time, not taken from the log.
+        t_m = sample.t_s - t_active
+        if t_m != rec["t_mission_s"]:
+            res.mismatch_count += 1
+            if len(res.mismatches) < max_reported:
+                res.mismatches.append(f"t {rec['t_s']:.3f} s: mission time replayed {t_m} "
+                                      f"!= logged {rec['t_mission_s']}")
+        ref = mission.reference(t_m, sample.meas)
         if getattr(mission, "motors_enabled", True):
             cmd = cascade.update(sample.dt_s, sample.meas, ref)
         else:
