@@ -72,6 +72,14 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"))
     rp.add_argument("--plots", metavar="DIR", default=None)
 
+    ex = sub.add_parser("export", help="write a log's MAVLink frames as a .tlog (MAVProxy, QGC)")
+    ex.add_argument("log")
+    ex.add_argument("--tlog", required=True, metavar="OUT")
+    ex.add_argument("--rx-only", action="store_true", help="only the vehicle's frames")
+    im = sub.add_parser("import", help="turn a .tlog into an MCAP log (raw and decoded topics)")
+    im.add_argument("tlog")
+    im.add_argument("--mcap", required=True, metavar="OUT")
+
     a = sub.add_parser("analyze", help="linearized closed-loop poles and phase margins")
     a.add_argument("config", nargs="?", default=None)
     a.add_argument("--preset", default="default")
@@ -102,6 +110,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(format_analysis(result))
             # A gain set that is unstable or short of 40 deg phase margin fails the check.
             return EXIT_OK if result.meets(40.0) else EXIT_FAILED
+        if args.command in ("export", "import"):
+            from ude_offboard.log import export_tlog, import_tlog
+
+            if args.command == "export":
+                n = export_tlog(args.log, args.tlog,
+                                directions=("rx",) if args.rx_only else ("rx", "tx"))
+                print(f"wrote {n} frames to {args.tlog}")
+            else:
+                n = import_tlog(args.tlog, args.mcap)
+                print(f"wrote {n} frames to {args.mcap}")
+            return EXIT_OK
         if args.command == "report" and args.window is not None:
             t0, t1 = args.window
             if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):

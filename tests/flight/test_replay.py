@@ -100,3 +100,29 @@ def test_resend_to_a_ground_station_gives_the_exact_frames(case2_actuator) -> No
     assert sent == len(frames)
     assert b"".join(got) == b"".join(frames)
     assert elapsed >= 0.9 * span_s / speed  # paced, not dumped
+
+
+def test_export_to_tlog_and_back(case2_attitude, tmp_path) -> None:
+    """`export --tlog` is read by pymavlink as a tlog; `import` gives back the same frames."""
+    from pymavlink import mavutil
+
+    log, _, _ = case2_attitude
+    tlog = tmp_path / "flight.tlog"
+    assert main(["export", str(log), "--tlog", str(tlog)]) == 0
+    contents = read_log(str(log))
+    n_frames = len(contents.frames("rx")) + len(contents.frames("tx"))
+    reader = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    n_read = 0
+    types = set()
+    while (m := reader.recv_match()) is not None:
+        if m.get_type() != "BAD_DATA":
+            n_read += 1
+            types.add(m.get_type())
+    reader.close()
+    assert n_read == n_frames
+    assert {"ATTITUDE_QUATERNION", "SET_ATTITUDE_TARGET", "HEARTBEAT"} <= types
+    back = tmp_path / "back.mcap"
+    assert main(["import", str(tlog), "--mcap", str(back)]) == 0
+    again = read_log(str(back))
+    assert [m.data for m in again.frames("rx")] == [m.data for m in contents.frames("rx")]
+    assert [m.data for m in again.frames("tx")] == [m.data for m in contents.frames("tx")]
