@@ -34,6 +34,7 @@ import socket
 import struct
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,6 +55,7 @@ _SAT_STRUCT = struct.Struct("<I4fffffBBB3f")  # SET_ATTITUDE_TARGET + thrust_bod
 _SAT_CRC_EXTRA = bytes((mavlink2.MAVLink_set_attitude_target_message.crc_extra,))
 # PX4 SITL's default home (Zurich), the fixed origin of GLOBAL_POSITION_INT.
 ORIGIN_LAT_DEG, ORIGIN_LON_DEG, ORIGIN_ALT_M = 47.397742, 8.545594, 488.0
+MAX_TAKEOFF_ALT_M = 100.0  # NAV_TAKEOFF above this (relative to the origin) is DENIED
 EARTH_RADIUS_M = 6371000.0
 PX4_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | 255  # v1.16.0 release
 VEHICLE_UID = 0x4D414D424F53494D  # "MAMBOSIM"
@@ -96,7 +98,7 @@ COUNTER_NAMES = (
     "ticks", "rx_datagrams", "rx_frames", "rx_malformed", "rx_not_for_us", "rx_ignored",
     "setpoints_accepted", "setpoints_rejected", "commands", "commands_unsupported",
     "params_set", "tx_frames", "tx_bytes", "tx_errors", "lockstep_timeouts", "overruns",
-    "statustext_suppressed", "rx_handler_errors",
+    "statustext_suppressed", "rx_handler_errors", "setpoints_repeated",
 )
 
 
@@ -217,6 +219,7 @@ class SimVehicle:
         self._sp_count_at_s = 0
         self._sp_rate_mark_us = 0
         self._got_setpoint = False
+        self._advanced_stamps: deque[int] = deque(maxlen=8)  # stamps that advanced a tick
         self._tick_marked = False
         self._output = ap.Output(0.0, (0.0, 0.0, 0.0), False)
         self._builder_map = self._builders()
@@ -317,16 +320,20 @@ class SimVehicle:
     def _open_socket(self) -> socket.socket:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            try:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            except OSError:
+                pass
+            if self.spec.kind == "udpin":
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                s.bind((self.spec.host, self.spec.port))
+            else:
+                s.bind(("127.0.0.1" if self.spec.host.startswith("127.") else "0.0.0.0", 0))
+                self._peers = [(self.spec.host, self.spec.port)]
+            s.setblocking(False)
         except OSError:
-            pass
-        if self.spec.kind == "udpin":
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            s.bind((self.spec.host, self.spec.port))
-        else:
-            s.bind(("127.0.0.1" if self.spec.host.startswith("127.") else "0.0.0.0", 0))
-            self._peers = [(self.spec.host, self.spec.port)]
-        s.setblocking(False)
+            s.close()
+            raise
         return s
 
     def _run(self) -> None:
@@ -717,7 +724,7 @@ class SimVehicle:
         if _crc16(data[1:-2] + _SAT_CRC_EXTRA, 0xFFFF) != data[-2] | (data[-1] << 8):
             return False
         payload = data[10:-2].ljust(51, b"\0")
-        (_, q0, q1, q2, q3, rr, pr, yr, thrust, ts, tc, mask, tb0, tb1, tb2) = \
+        (stamp_ms, q0, q1, q2, q3, rr, pr, yr, thrust, ts, tc, mask, tb0, tb1, tb2) = \
             _SAT_STRUCT.unpack(payload)
         c = self._counters
         c["rx_datagrams"] += 1
@@ -729,7 +736,8 @@ class SimVehicle:
             c["rx_not_for_us"] += 1
         else:
             self._setpoint_result(self.autopilot.on_attitude_target(
-                self._t_s(), mask, (q0, q1, q2, q3), (rr, pr, yr), thrust, (tb0, tb1, tb2)))
+                self._t_s(), mask, (q0, q1, q2, q3), (rr, pr, yr), thrust, (tb0, tb1, tb2)),
+                stamp_ms)
         self._flush_events()
         self._flush()
         return True
@@ -762,19 +770,27 @@ class SimVehicle:
         r = self.autopilot.on_attitude_target(
             self._t_s(), m.type_mask, tuple(m.q), (m.body_roll_rate, m.body_pitch_rate,
                                                    m.body_yaw_rate), m.thrust, tb)
-        self._setpoint_result(r)
+        self._setpoint_result(r, m.time_boot_ms)
 
     def _on_actuator_target(self, m) -> None:
         if not self._for_us(m):
             return
         r = self.autopilot.on_actuator_target(self._t_s(), m.group_mlx, tuple(m.controls))
-        self._setpoint_result(r)
+        self._setpoint_result(r, m.time_usec // 1000)
 
-    def _setpoint_result(self, r: ap.SetpointResult) -> None:
+    def _setpoint_result(self, r: ap.SetpointResult, stamp_ms: int = 0) -> None:
+        """Count the setpoint; in lockstep an accepted one advances the tick unless it is a
+        copy of one that already did (same non-zero time stamp: a duplicating router, a
+        resend), so copies keep offboard alive but cannot run the vehicle ahead."""
         c = self._counters
         if r.accepted:
             c["setpoints_accepted"] += 1
-            self._got_setpoint = True
+            if stamp_ms == 0 or stamp_ms not in self._advanced_stamps:
+                self._got_setpoint = True
+                if stamp_ms:
+                    self._advanced_stamps.append(stamp_ms)
+            else:
+                c["setpoints_repeated"] += 1
             return
         c["setpoints_rejected"] += 1
         self._rejects_since_text += 1
@@ -795,13 +811,21 @@ class SimVehicle:
         if not self._for_us(m):
             return
         p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)
-        self._command(m, m.command, p)
+        self._command_answered(m, m.command, p)
 
     def _on_command_int(self, m) -> None:
         if not self._for_us(m):
             return
         p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)
-        self._command(m, m.command, p)
+        self._command_answered(m, m.command, p)
+
+    def _command_answered(self, m, cmd: int, p: tuple) -> None:
+        """Every command gets its COMMAND_ACK, even one whose fields no check foresaw."""
+        try:
+            self._command(m, cmd, p)
+        except Exception:
+            self._counters["rx_handler_errors"] += 1
+            self._ack(m, cmd, mavlink2.MAV_RESULT_FAILED)
 
     def _command(self, m, cmd: int, p: tuple) -> None:
         c = self._counters
@@ -815,8 +839,8 @@ class SimVehicle:
             else:
                 result = a.arm(t, p[0] == 1.0, force=p[1] == ap.FORCE_DISARM_MAGIC)
         elif cmd == mavlink2.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED or not math.isfinite(
-                    p[1]) or not math.isfinite(p[2]):
+            if not all(math.isfinite(v) for v in p[:3]) or not (
+                    int(p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
                 result = ap.DENIED
             else:
                 result = a.set_mode(t, int(p[1]), int(p[2]))
@@ -824,7 +848,10 @@ class SimVehicle:
             rel = None
             if math.isfinite(p[6]):
                 rel = p[6] - ORIGIN_ALT_M
-            result = a.takeoff(t, rel)
+            if rel is not None and not 0.0 < rel <= MAX_TAKEOFF_ALT_M:
+                result = ap.DENIED  # below the origin, or beyond any sane indoor flight
+            else:
+                result = a.takeoff(t, rel)
         elif cmd == mavlink2.MAV_CMD_NAV_LAND:
             result = a.land(t)
         elif cmd == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -937,8 +964,18 @@ class SimVehicle:
         if ts not in (0, SYSID):
             self._counters["rx_not_for_us"] += 1
             return
-        self._send(mavlink2.MAVLink_timesync_message(
-            self.t_us * 1000, m.ts1, m.get_srcSystem(), m.get_srcComponent()))
+        fields = {"tc1": self.t_us * 1000, "ts1": m.ts1}
+        cls = mavlink2.MAVLink_timesync_message
+        if "target_system" in cls.fieldnames:  # newer definitions address the answer
+            fields.update(target_system=m.get_srcSystem(), target_component=m.get_srcComponent())
+        self._send(cls(**fields))
+
+    def _on_ping(self, m) -> None:
+        # A request has target 0/0; the answer echoes time_usec and seq to the sender.
+        if m.target_system != 0 or m.target_component != 0:
+            return
+        self._send(mavlink2.MAVLink_ping_message(m.time_usec, m.seq, m.get_srcSystem(),
+                                                 m.get_srcComponent()))
 
     def _on_heartbeat(self, m) -> None:
         pass
@@ -953,5 +990,6 @@ class SimVehicle:
         mavlink2.MAVLINK_MSG_ID_PARAM_SET: _on_param_set,
         mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission_request_list,
         mavlink2.MAVLINK_MSG_ID_TIMESYNC: _on_timesync,
+        mavlink2.MAVLINK_MSG_ID_PING: _on_ping,
         mavlink2.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat,
     }

@@ -525,7 +525,9 @@ def run_experiment(case: str, out_dir: str | Path, seed: int = 0, output: str = 
             status(f"  {fr.reason}, {fr.active_steps} controlled steps, {wall:.1f} s wall"
                    + (f", {unanswered} ticks unanswered (not reproducible)"
                       if unanswered else ""))
-        res.ok = res.ok and fr.completed and fr.invalid_steps == 0
+        # A tick left unanswered means the vehicle advanced on its own timeout: the run
+        # is then not the one its seed defines, so it does not count as a result.
+        res.ok = res.ok and fr.completed and fr.invalid_steps == 0 and unanswered == 0
         if case == "case1":
             res.metrics = case1_metrics(records)
             res.ok = res.ok and bool(res.metrics.get("launch_detected"))
