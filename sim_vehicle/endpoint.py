@@ -970,6 +970,17 @@ class SimVehicle:
             fields.update(target_system=m.get_srcSystem(), target_component=m.get_srcComponent())
         self._send(cls(**fields))
 
+    def _on_set_mode(self, m) -> None:
+        # The deprecated SET_MODE (legacy ground stations): PX4 treats it as DO_SET_MODE,
+        # without a COMMAND_ACK (the message has no command to acknowledge).
+        if m.target_system not in (0, SYSID):
+            self._counters["rx_not_for_us"] += 1
+            return
+        if m.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self._counters["commands"] += 1
+            self.autopilot.set_mode(self._t_s(), (m.custom_mode >> 16) & 0xFF,
+                                    (m.custom_mode >> 24) & 0xFF)
+
     def _on_ping(self, m) -> None:
         # A request has target 0/0; the answer echoes time_usec and seq to the sender.
         if m.target_system != 0 or m.target_component != 0:
@@ -991,5 +1002,6 @@ class SimVehicle:
         mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission_request_list,
         mavlink2.MAVLINK_MSG_ID_TIMESYNC: _on_timesync,
         mavlink2.MAVLINK_MSG_ID_PING: _on_ping,
+        mavlink2.MAVLINK_MSG_ID_SET_MODE: _on_set_mode,
         mavlink2.MAVLINK_MSG_ID_HEARTBEAT: _on_heartbeat,
     }

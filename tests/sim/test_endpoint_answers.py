@@ -52,3 +52,15 @@ def test_copies_of_a_setpoint_advance_one_tick_only(lockstep_pair):
     c.send(mavlink2.MAVLink_set_attitude_target_message(
         nxt.time_boot_ms, 1, 1, 7, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0))
     assert c.next_tick().time_boot_ms == nxt.time_boot_ms + 5
+
+
+def test_legacy_set_mode_switches_mode(lockstep_pair):
+    sim, c = lockstep_pair()
+    c.next_tick()
+    land = (4 << 16) | (6 << 24)  # AUTO.LAND
+    c.send(mavlink2.MAVLink_set_mode_message(1, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, land))
+    hb = c.wait(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == land, timeout_s=5.0)
+    assert hb is not None and sim.snapshot().mode == "AUTO.LAND"
+    c.send(mavlink2.MAVLink_set_mode_message(2, mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0))
+    c.fly(3)
+    assert sim.counters()["rx_not_for_us"] == 1
