@@ -41,6 +41,9 @@ def test_paper_preset_oscillates_horizontally_on_the_lissajous():
     assert late > 20 * early
 
 
+ZERO = (0.0, 0.0, 0.0)
+
+
 def config_path():
     from pathlib import Path
 
@@ -99,3 +102,23 @@ def test_paper_preset_instability_in_flight_matches_the_analysis():
     sim = ClosedLoop(DEFAULT, q0=qm.from_euler_zyx(0.0, 0.001, 0.0))
     log = sim.run(2.0, hover_at((0.0, 0.0, -1.0)))
     assert max(abs(qm.to_euler_zyx(q)[1]) for q in log.q[-100:]) < 1e-4
+
+
+def test_the_laws_own_estimates_settle_on_the_injected_disturbances():
+    """The estimates the laws act on (the closed forms of (12) and (31)) also carry the
+    attitude lag, so they converge at the closed-loop rate, not in 5 filter constants; at
+    steady state they equal the injected force and torque."""
+    from ude_offboard.control import Cascade
+
+    f = (0.02, -0.015, 0.03)
+    tau = (0.002, -0.002, 0.0005)
+    ctrl = Cascade(DEFAULT)
+    sim = ClosedLoop(DEFAULT, controller=ctrl, force_ned_n=lambda t: f if t >= 1.0 else ZERO,
+                     torque_frd_nm=lambda t: tau if t >= 1.0 else ZERO)
+    sim.run(15.0, hover_at((0.0, 0.0, -1.0)))
+    d_xi = ctrl.position_ude.d_xi_law
+    j = DEFAULT.vehicle.inertia_kg_m2
+    d_q = tuple(j[i] * ctrl.attitude_ude.u_d_hat[i] for i in range(3))
+    for i in range(3):
+        assert d_xi[i] == pytest.approx(f[i], rel=0.02), d_xi
+        assert d_q[i] == pytest.approx(tau[i], rel=0.02), d_q
