@@ -90,6 +90,7 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
         assert td is not None and td.speed_m_s < 1.0
         k = sim.counters()
         assert k["rx_malformed"] == 0 and k["setpoints_rejected"] == 0
+        assert k["rx_handler_errors"] == 0  # every message MAVSDK sent was handled
         assert k["setpoints_accepted"] > 40  # MAVSDK streams its setpoint at 20 Hz
     finally:
         sdk.destroy()
