@@ -126,8 +126,7 @@ def read_records(log_path: str | Path) -> list[dict[str, Any]]:
     """The `/ude/state` records of a log (runner.py documents the fields)."""
     from ude_offboard.log import read_log
 
-    contents = read_log(str(log_path))
-    return [m.value for m in contents.messages("/ude/state") if m.value is not None]
+    return read_log(str(log_path)).state_records()
 
 
 # ----------------------------------------------------------------------------- metrics

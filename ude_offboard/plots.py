@@ -240,7 +240,7 @@ def plot_log(log_path: str | Path, out_dir: str | Path) -> list[Path]:
 
     _pyplot()
     contents = read_log(str(log_path))
-    records = [m.value for m in contents.messages("/ude/state") if m.value is not None]
+    records = contents.state_records()
     cfg = contents.metadata_json("config") or {}
     title = f"[{Path(log_path).stem}, {cfg.get('controller', '?')}]"
     return plot_records(records, out_dir, Path(log_path).stem, title)

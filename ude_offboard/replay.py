@@ -17,7 +17,7 @@ import math
 import time
 from dataclasses import dataclass, field
 
-from ude_offboard.control import Cascade, Command
+from ude_offboard.control import Cascade
 from ude_offboard.control.params import params_from_dict
 from ude_offboard.errors import LinkError, LogError
 from ude_offboard.link import OffboardSession, SessionConfig, get_profile
@@ -80,7 +80,7 @@ def _same(a: object, b: object) -> bool:
 
 
 def rerun(path: str, max_reported: int = 10) -> RerunResult:
-    from ude_offboard.runner import FlightSpec, build_mission
+    from ude_offboard.runner import FlightSpec, build_mission, control_step
 
     contents = read_log(path)
     res = RerunResult(truncated=contents.truncated,
@@ -98,7 +98,7 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
                        f"{e}") from None
     mission, _ = build_mission(spec, params, csv_text=contents.metadata_json("trajectory"))
     cascade = Cascade(params)
-    records = [m.value for m in contents.messages("/ude/state") if m.value is not None]
+    records = contents.state_records()
     logged_tx = _logged_setpoints(contents)
     profile = get_profile(spec.profile)
     # The live session only takes the vehicle's own messages, after its first HEARTBEAT:
@@ -133,12 +133,7 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
             if len(res.mismatches) < max_reported:
                 res.mismatches.append(f"t {rec['t_s']:.3f} s: mission time replayed {t_m} "
                                       f"!= logged {rec['t_mission_s']}")
-        ref = mission.reference(t_m, sample.meas)
-        if getattr(mission, "motors_enabled", True):
-            cmd = cascade.update(sample.dt_s, sample.meas, ref)
-        else:
-            cascade.reset()
-            cmd = Command(thrust_n=0.0, q_ref_wxyz=sample.meas.q_wxyz, valid=True)
+        _, cmd = control_step(mission, cascade, t_m, sample.dt_s, sample.meas)
         mine = {
             "valid": cmd.valid,
             "thrust_n": cmd.thrust_n,

@@ -10,8 +10,8 @@ from ude_offboard.report import FlightReport, build_report, format_report
 
 def report_from_log(path: str, window: tuple[float, float] | None = None) -> FlightReport:
     contents = read_log(path)
-    records = [m.value for m in contents.messages("/ude/state") if m.value is not None]
-    events = [m.value for m in contents.messages("/ude/events") if m.value is not None]
+    records = contents.state_records()
+    events = contents.events()
     sent = [r["t_s"] for r in records if r.get("sent")]
     rep = build_report(records, sent, events, window)
     if contents.truncated:

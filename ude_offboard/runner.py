@@ -33,7 +33,7 @@ from typing import Any
 
 from ude_offboard import __version__
 from ude_offboard.config import load_params
-from ude_offboard.control import Cascade, Command, Measurement
+from ude_offboard.control import Cascade, Command, Measurement, Reference
 from ude_offboard.control.missions import CsvTrajectory, Hover, Lissajous, Mission
 from ude_offboard.control.params import ControllerParams, params_to_dict
 from ude_offboard.control.sequence import FlightPlan
@@ -107,6 +107,19 @@ def read_trajectory(path: Path) -> str:
         raise ConfigError("trajectory", "a readable CSV file", f"{path}: {e.strerror}") from None
     except UnicodeDecodeError:
         raise ConfigError("trajectory", "a UTF-8 text CSV file", f"{path}: binary data") from None
+
+
+def control_step(mission: Mission, cascade: Cascade, t_m: float, dt_s: float,
+                 meas: Measurement) -> tuple[Reference, Command]:
+    """One controlled step: the mission's reference at mission time t_m, then the cascade
+    (the runner and replay --rerun share it, so a rerun is the same computation)."""
+    ref = mission.reference(t_m, meas)
+    if getattr(mission, "motors_enabled", True):
+        return ref, cascade.update(dt_s, meas, ref)
+    # Waiting for the launch (toss stage 1): motors off, nothing integrates; the first
+    # controlled step starts the reference model at the measured attitude.
+    cascade.reset()
+    return ref, Command(thrust_n=0.0, q_ref_wxyz=meas.q_wxyz, valid=True)
 
 
 @dataclass
@@ -258,14 +271,7 @@ class Runner:
         t_m = sample.t_s - self._t_active if active else 0.0
         ref = None
         if active:
-            ref = self.mission.reference(t_m, meas)
-            if getattr(self.mission, "motors_enabled", True):
-                cmd = self.cascade.update(sample.dt_s, meas, ref)
-            else:
-                # Waiting for the launch (toss stage 1): motors off, nothing integrates; the
-                # first controlled step starts the reference model at the measured attitude.
-                self.cascade.reset()
-                cmd = Command(thrust_n=0.0, q_ref_wxyz=meas.q_wxyz, valid=True)
+            ref, cmd = control_step(self.mission, self.cascade, t_m, sample.dt_s, meas)
             self.result.active_steps += 1
             if not cmd.valid:
                 self.result.invalid_steps += 1

@@ -175,6 +175,10 @@ class FlightLogContents:
     def state(self) -> list[LogMessage]:
         return self.messages(STATE_TOPIC)
 
+    def state_records(self) -> list[dict[str, Any]]:
+        """The decoded `/ude/state` records (one per control step), in log order."""
+        return [m.value for m in self.messages(STATE_TOPIC) if m.value is not None]
+
     def events(self) -> list[dict[str, Any]]:
         return [m.value for m in self.messages(EVENTS_TOPIC)]
 
