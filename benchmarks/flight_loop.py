@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ude_offboard.analysis.report import report_from_log
+from ude_offboard.flight.simulated import fly_simulated
 from ude_offboard.log import read_log
-from ude_offboard.report_cli import report_from_log
-from ude_offboard.runner import fly_simulated
 
 
 def lockstep_row(tmp: Path, duration_s: float, output: str) -> list[str]:

@@ -1,4 +1,4 @@
-"""Cost of logging one 200 Hz control tick to MCAP (DESIGN.md §6).
+"""Cost of logging one 200 Hz control tick to MCAP (docs/design.md §6).
 
 One tick = 4 received frames (HIGHRES_IMU, LOCAL_POSITION_NED, ATTITUDE_QUATERNION and a
 slower-rate frame: ATTITUDE_TARGET), 1 sent frame (SET_ATTITUDE_TARGET), one /ude/state record

@@ -26,7 +26,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim_vehicle.endpoint import SimVehicle
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.config import bundled_params
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET = 20.0
@@ -46,7 +46,7 @@ def _tick_stamp(data: bytes) -> int | None:
 def run_companion(sock: socket.socket, sim_seconds: float, timeout_s: float = 60.0
                   ) -> tuple[float, float]:
     """Answer ticks until `sim_seconds` of vehicle time passed; (sim s, wall s)."""
-    v = VehicleParams()
+    v = bundled_params().vehicle
     hover = v.hover_thrust_n / v.thrust_max_n
     mav = mavlink2.MAVLink(None, 1, 191)
     first: tuple[int, float] | None = None

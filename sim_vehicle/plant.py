@@ -6,8 +6,10 @@ Per physics sub-step h (default 1 ms, `Scenario.physics_rate_hz`):
   2. the allocation matrix gives the realised thrust F and torque tau (eqs 2, 4);
   3. d_xi = drag on the air-relative velocity (wind and gusts advanced by h, the wind taken
      at the body's position) + force injections; d_q = torque injections + the thrust's
-     torque about a payload-shifted CoM; both from the sub-step's starting state and held
-     over it (the drag time constant m / c_lin ~ 8 s is far longer than h);
+     torque about a payload-shifted CoM, and the angular damper -k_w omega
+     (`Scenario.angular_drag_n_m_s`, PX4 SIH's SIH_KDW; 0 by default); all from the
+     sub-step's starting state and held over it (the drag time constants m / c_lin ~ 8 s
+     and J / k_w ~ 1 s are far longer than h);
   4. one RK4 step of (1)-(4) with ground contact (sim_vehicle.dynamics), unless held.
 A control period dt_s is split into n = dt_s / h sub-steps (rounded up to a whole number
 when dt_s is not a multiple of h; the sub-step is then dt_s / n so time stays exact).
@@ -19,9 +21,10 @@ Held (before `initial.release_time_s`): pose fixed in the hand, zero velocity an
 release the body gets the scenario's initial velocity and body rate. The accelerometer
 reads the hand's reaction (-g in the body frame) while held and the ground's while landed.
 
-Randomness (gusts, sensor noise) comes from numpy Generators seeded by
-SeedSequence([scenario.seed, seed]), one independent stream each, so a run is a pure
-function of (vehicle, scenario, seed, the command sequence).
+Randomness (gusts, sensor noise, the estimator's errors) comes from numpy Generators seeded
+by SeedSequence([scenario.seed, seed]), one independent stream each (spawned children 0, 1,
+2: adding the third left the first two unchanged), so a run is a pure function of
+(vehicle, scenario, seed, the command sequence).
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from sim_vehicle.dynamics import RigidBody, RigidBodyParams, RigidBodyState, Tou
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.sensors import Sensors, SensorSample
 from sim_vehicle.vehicle import NO_SATURATION, Mixer, Motors, Rotors, Saturation
+from ude_offboard.config import bundled_params
 from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.vec import ZERO3, Vec3
 
@@ -45,7 +49,7 @@ class Plant:
 
     def __init__(self, vehicle: VehicleParams | None = None, scenario: Scenario | None = None,
                  seed: int = 0) -> None:
-        nominal = vehicle if vehicle is not None else VehicleParams()
+        nominal = vehicle if vehicle is not None else bundled_params().vehicle
         sc = scenario if scenario is not None else Scenario()
         self.scenario = sc
         self.seed = seed
@@ -58,10 +62,11 @@ class Plant:
         self._deriv = self.body_params.deriv
         self._g = v.gravity_m_s2
         ss = np.random.SeedSequence([sc.seed, seed])
-        wind_ss, sensor_ss = ss.spawn(2)
+        wind_ss, sensor_ss, estimate_ss = ss.spawn(3)
         self.wind = Wind(sc.wind, np.random.Generator(np.random.PCG64(wind_ss)))
         self.sensor_model = Sensors(sc.sensors, np.random.Generator(np.random.PCG64(sensor_ss)),
-                                    v.gravity_m_s2)
+                                    v.gravity_m_s2,
+                                    np.random.Generator(np.random.PCG64(estimate_ss)))
         self.injections = Injections(sc.injections)
         self.mixer = Mixer(v)
         self._mix = self.mixer.mix
@@ -95,7 +100,6 @@ class Plant:
         self._last_inputs = (self.thrust_n, f0[0] + i0[0], f0[1] + i0[1], f0[2] + i0[2])
         self._sample = self._measure()
 
-    # -- state -------------------------------------------------------------------------
     @property
     def t_s(self) -> float:
         return self._t_ns * 1e-9
@@ -151,7 +155,6 @@ class Plant:
         """The sample taken at the end of the last step (noise/bias/delay per scenario)."""
         return self._sample
 
-    # -- stepping ----------------------------------------------------------------------
     def step(self, dt_s: float, thrust_n: float, torque_frd_nm: Sequence[float]) -> None:
         """Mix (thrust, torque) with saturation priority, then advance dt_s."""
         rotors, self.saturation = self._mix(thrust_n, (torque_frd_nm[0], torque_frd_nm[1],
@@ -188,6 +191,7 @@ class Plant:
         rc = self.mass.com_offset_frd_m
         rcx, rcy = rc[0], rc[1]
         has_inj = bool(inj.items)
+        kw = self.scenario.angular_drag_n_m_s
         lag = motors.alpha(h)
         t1, t2, t3, t4 = motors.thrusts_n
         c1, c2, c3, c4 = cmd
@@ -220,6 +224,10 @@ class Plant:
                 f = inj.force_ned_n(t)
                 fx, fy, fz = fx + f[0], fy + f[1], fz + f[2]
                 ix, iy, iz = inj.torque_frd_nm(t)
+            if kw:  # the angular damper joins the torque injections (both d_q)
+                ix, iy, iz = ((ix if has_inj else 0.0) - kw * s[10],
+                              (iy if has_inj else 0.0) - kw * s[11],
+                              (iz if has_inj else 0.0) - kw * s[12])
             tx = a * (-t1 + t2 + t3 - t4) + dx + ix
             ty = a * (t1 - t2 + t3 - t4) + dy + iy
             tz = k * (t1 + t2 - t3 - t4) + iz

@@ -6,6 +6,7 @@ TOML schema (every key optional; unknown keys are a ConfigError naming the key):
     description = "free text"
     physics_rate_hz = 1000.0          # RK4 rate of eqs (1)-(4)
     seed = 0                          # combined with the Plant's seed for every random draw
+    angular_drag_n_m_s = 0.0          # angular damper, torque -k omega (PX4 SIH's SIH_KDW)
 
     [initial]
     pos_ned_m = [0.0, 0.0, 0.0]       # z <= 0 (z = 0: on the ground, landed)
@@ -52,6 +53,8 @@ TOML schema (every key optional; unknown keys are a ConfigError naming the key):
     accel_bias_m_s2 = [0.0, 0.0, 0.0]
     gyro_bias_rad_s = [0.0, 0.0, 0.0]
     delay_samples = 0                 # 0 or 1
+    estimator = "none"                # "gps_ekf": position, velocity, attitude are an
+                                      # estimate with EKF-like errors (sim_vehicle/estimator.py)
 
 `Scenario()` is the default: on the ground at the origin, level, no disturbance.
 """
@@ -67,6 +70,7 @@ from typing import Any
 
 from sim_vehicle.disturbances import Injection, PayloadParams, WindParams
 from sim_vehicle.sensors import SensorParams
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.params import VehicleParams, check_nonnegative, check_positive
 from ude_offboard.control.quaternion import Quat
@@ -127,6 +131,7 @@ class Scenario:
     description: str = "on the ground at the origin, level, no disturbance"
     physics_rate_hz: float = 1000.0
     seed: int = 0
+    angular_drag_n_m_s: float = 0.0
     initial: InitialState = field(default_factory=InitialState)
     vehicle_overrides: dict[str, Any] = field(default_factory=dict)
     wind: WindParams = field(default_factory=WindParams)
@@ -142,11 +147,13 @@ class Scenario:
         if rate > 100_000.0:
             raise ConfigError("physics_rate_hz", "<= 100000", rate)
         object.__setattr__(self, "physics_rate_hz", rate)
+        object.__setattr__(self, "angular_drag_n_m_s",
+                           check_nonnegative("angular_drag_n_m_s", self.angular_drag_n_m_s))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("seed", "an integer >= 0", self.seed)
         object.__setattr__(self, "injections", tuple(self.injections))
         object.__setattr__(self, "vehicle_overrides", dict(self.vehicle_overrides))
-        self.vehicle_params(VehicleParams())  # validate the overrides now
+        self.vehicle_params(bundled_params().vehicle)  # validate the overrides now
 
     @property
     def physics_dt_s(self) -> float:
@@ -177,6 +184,7 @@ class Scenario:
             "description": self.description,
             "physics_rate_hz": self.physics_rate_hz,
             "seed": self.seed,
+            "angular_drag_n_m_s": self.angular_drag_n_m_s,
             "initial": table(self.initial),
             "vehicle": {k: conv(v) for k, v in self.vehicle_overrides.items()},
             "wind": table(self.wind),
@@ -211,11 +219,11 @@ def _build(cls: type, table: dict[str, Any], prefix: str, key_prefix: str | None
 
 def scenario_from_dict(doc: dict[str, Any], source: str = "") -> Scenario:
     """Build and check a Scenario from a parsed TOML document (pure)."""
-    top = {"description", "physics_rate_hz", "seed", "initial", "vehicle", "wind", "payload",
-           "injection", "sensors"}
+    top = {"description", "physics_rate_hz", "seed", "angular_drag_n_m_s", "initial",
+           "vehicle", "wind", "payload", "injection", "sensors"}
     _check_keys(doc, "", top)
     kw: dict[str, Any] = {"source": source}
-    for key in ("description", "physics_rate_hz", "seed"):
+    for key in ("description", "physics_rate_hz", "seed", "angular_drag_n_m_s"):
         if key in doc:
             kw[key] = doc[key]
     if "initial" in doc:

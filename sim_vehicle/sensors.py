@@ -14,7 +14,10 @@ Optional, all off by default and seeded: white noise (per-axis standard deviatio
 constant bias on the accelerometer and gyro, and a one-sample delay (the sample returned is
 the one taken one control period earlier, stamped with the current time: the data is late,
 the stamp does not show it). The attitude is passed through exact (it stands for the
-flight stack's estimate).
+flight stack's estimate), unless `estimator` names an estimator's error model
+(sim_vehicle/estimator.py): then position, velocity and attitude are the estimate, truth
+plus that model's slowly wandering, seeded errors (drawn from their own generator, so
+they do not change the other noise), and the white noise above comes on top.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_vehicle.estimator import ESTIMATORS, MODELS, EstimateErrors
 from ude_offboard.control.params import check_nonnegative
 from ude_offboard.control.quaternion import Quat
 from ude_offboard.control.vec import ZERO3, Vec3
@@ -60,6 +64,7 @@ class SensorParams:
     accel_bias_m_s2: Vec3 = ZERO3
     gyro_bias_rad_s: Vec3 = ZERO3
     delay_samples: int = 0
+    estimator: str = "none"  # or "gps_ekf": sim_vehicle/estimator.py
 
     def __post_init__(self) -> None:
         p = "sensors."
@@ -71,6 +76,8 @@ class SensorParams:
         d = self.delay_samples
         if isinstance(d, bool) or not isinstance(d, int) or d not in (0, 1):
             raise ConfigError(p + "delay_samples", "0 or 1", d)
+        if self.estimator not in ESTIMATORS:
+            raise ConfigError(p + "estimator", " or ".join(map(repr, ESTIMATORS)), self.estimator)
 
     @property
     def noisy(self) -> bool:
@@ -99,13 +106,19 @@ class Sensors:
     _BATCH = 12 * 256
 
     def __init__(self, params: SensorParams, rng: np.random.Generator,
-                 gravity_m_s2: float = 9.81) -> None:
+                 gravity_m_s2: float = 9.81,
+                 estimator_rng: np.random.Generator | None = None) -> None:
         self.params = params
         self._rng = rng
         self._g = gravity_m_s2
         self._noise: list[float] = []
         self._i = 0
         self._last: SensorSample | None = None
+        self.estimate: EstimateErrors | None = None
+        if params.estimator != "none":
+            if estimator_rng is None:
+                estimator_rng = np.random.Generator(np.random.PCG64(rng.integers(1 << 62)))
+            self.estimate = EstimateErrors(MODELS[params.estimator], estimator_rng)
 
     def _normals(self) -> list[float]:
         i = self._i
@@ -131,6 +144,8 @@ class Sensors:
             w = (w[0] + sg * n[3], w[1] + sg * n[4], w[2] + sg * n[5])
             pos = (pos[0] + sp * n[6], pos[1] + sp * n[7], pos[2] + sp * n[8])
             vel = (vel[0] + sv * n[9], vel[1] + sv * n[10], vel[2] + sv * n[11])
+        if self.estimate is not None:
+            pos, vel, q = self.estimate.apply(t_s, pos, vel, q)
         sample = SensorSample(t_s, pos, vel, q, w, a)
         if p.delay_samples == 0:
             return sample

@@ -32,14 +32,20 @@ only a command that cannot be realised goes through steps 1-3.
 
 Motors: a first-order lag per rotor, dT/dt = (T_cmd - T) / tau_m (tau_m =
 `motor_time_constant_s`), integrated exactly for a command held over a step.
+
+Any vehicle: every number here comes from the `[vehicle]` table of a config file (the same
+file the companion flies with: `vehicle_from_config`), e.g. the Mambo of configs/mambo.toml
+or PX4's SIH quadrotor of configs/px4_sih_quadx.toml.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.config import bundled_config, read_toml
+from ude_offboard.control.params import VehicleParams, record_from_table
 from ude_offboard.control.vec import Vec3
 
 Rotors = tuple[float, float, float, float]
@@ -68,6 +74,16 @@ class Saturation:
 
 
 NO_SATURATION = Saturation()
+
+
+def vehicle_from_config(config: str | Path) -> VehicleParams:
+    """The `[vehicle]` table of a config file: a path, or a bundled config's name
+    ("mambo", "px4_sih_quadx"); only that table is read (no gain preset is needed to fly
+    the simulated vehicle). ConfigError naming the key on anything wrong."""
+    p = Path(config)
+    path = p if p.suffix == ".toml" or p.exists() else bundled_config(str(config))
+    doc = read_toml(path)
+    return record_from_table(VehicleParams, "vehicle", doc.get("vehicle"))  # type: ignore[return-value]
 
 
 class Mixer:

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from ude_offboard.analysis.report import build_report, euler_errors_deg, format_report
 from ude_offboard.control import quaternion as qm
-from ude_offboard.report import build_report, euler_errors_deg, format_report
 
 
 def _rec(t: float, pos, ref, q=(1.0, 0.0, 0.0, 0.0), q_m=(1.0, 0.0, 0.0, 0.0),

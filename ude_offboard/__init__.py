@@ -1,3 +1,8 @@
 """ude-offboard: UDE-based quaternion trajectory tracking from a MAVLink companion computer."""
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("ude-offboard")
+except PackageNotFoundError:  # imported from a source tree that was never installed
+    __version__ = "0+unknown"

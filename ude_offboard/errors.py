@@ -21,8 +21,20 @@ class ConfigError(UdeOffboardError, ValueError):
 
 
 class LinkError(UdeOffboardError):
-    """The MAVLink link could not be opened, or the vehicle did not answer as expected."""
+    """The MAVLink link could not be opened, or the vehicle did not answer as expected.
+
+    `url` is the connection it concerns (None when there is none yet)."""
+
+    def __init__(self, message: str, *, url: str | None = None) -> None:
+        self.url = url
+        super().__init__(message)
 
 
 class LogError(UdeOffboardError):
-    """An MCAP log could not be written or read."""
+    """An MCAP log (or tlog) could not be written or read.
+
+    `path` is the file it concerns (None for a bad argument of no file)."""
+
+    def __init__(self, message: str, *, path: str | None = None) -> None:
+        self.path = path
+        super().__init__(message)

@@ -1,15 +1,30 @@
-"""Linearized analysis: Table I is unstable horizontally; the default preset has margins."""
+"""Linearized analysis: Table I is unstable horizontally; the default preset has margins;
+on PX4's attitude loop ([flight_stack]) the Mambo's gains are unstable, the tuned ones not."""
 
+import copy
+import json
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ude_offboard.control import ControllerParams, load_params
-from ude_offboard.control.analysis import analyze, format_analysis
+from ude_offboard.config import bundled_params
+from ude_offboard.control import load_params, params_from_dict, params_to_dict
+from ude_offboard.control.analysis import (
+    _margins,
+    analyze,
+    analyze_attitude_output,
+    analyze_output,
+    attitude_output_loop,
+    format_analysis,
+)
+from ude_offboard.errors import ConfigError
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "mambo.toml"
+PX4 = CONFIG.parent / "px4_sih_quadx.toml"
+PX4_DOC = tomllib.loads(PX4.read_text())
 
 
 def test_paper_preset_horizontal_poles_near_2_5_plus_13j():
@@ -26,7 +41,7 @@ def test_paper_preset_horizontal_poles_near_2_5_plus_13j():
 
 
 def test_default_preset_meets_40_deg_on_every_axis():
-    r = analyze(ControllerParams())
+    r = analyze(bundled_params())
     assert r.stable and r.meets(40.0)
     for model in r.models:
         for a in model.axes:
@@ -63,3 +78,116 @@ def test_hybrid_controller_is_analyzed_too():
     paper = analyze(load_params(CONFIG, preset="paper", controller="hybrid"))
     assert not paper.model("ideal").axis("x").stable  # printed k2 = 0.01: no usable loop
     assert "(hybrid)" in format_analysis(r)
+
+
+# --- `--output attitude`: the flight stack's attitude loop ([flight_stack]) ------------------
+
+
+def test_actuator_output_of_the_mambo_is_what_the_readme_quotes():
+    # The Mambo's [flight_stack] (200 Hz, no latency) must leave --output actuator as it was:
+    # README "default, with lag and hold": 43.8 / 44.3 / 69.8 / 67.2 deg; ideal 45.6 / 85.2.
+    r = analyze(bundled_params())
+    act, ideal = r.model("actuated"), r.model("ideal")
+    assert act.delay_s == pytest.approx(0.0025) and act.latency_s == 0.0
+    got = [round(act.axis(a).pm_deg, 1) for a in ("x", "y", "z", "yaw")]
+    assert got == [43.8, 44.3, 69.8, 67.2]
+    assert round(ideal.axis("x").pm_deg, 1) == 45.6 and round(ideal.axis("z").pm_deg, 1) == 85.2
+    assert r.meets(40.0) and not r.meets(45.0)
+
+
+def test_flight_stack_table_round_trips_and_every_key_is_required():
+    p = load_params(PX4, preset="hand")
+    fs = p.flight_stack
+    assert fs.attitude_wn_rad_s == (11.4, 11.4, 3.0) and fs.attitude_zeta == (0.6, 0.6, 0.38)
+    assert fs.attitude_delay_s == (0.049, 0.049, 0.148) and fs.telemetry_rate_hz == 125.0
+    assert params_from_dict(json.loads(json.dumps(params_to_dict(p)))) == p
+    for key in ("attitude_zeta", "telemetry_rate_hz", "velocity_noise_m_s"):
+        doc = copy.deepcopy(PX4_DOC)
+        del doc["flight_stack"][key]
+        with pytest.raises(ConfigError) as e:
+            params_from_dict(doc, preset="hand")
+        assert e.value.key == f"flight_stack.{key}" and e.value.found == "missing"
+    doc = copy.deepcopy(PX4_DOC)
+    doc["flight_stack"]["attitude_delay_s"] = [0.05, -0.01, 0.1]
+    with pytest.raises(ConfigError) as e:
+        params_from_dict(doc, preset="hand")
+    assert e.value.key == "flight_stack.attitude_delay_s[1]"
+    doc = copy.deepcopy(PX4_DOC)
+    del doc["flight_stack"]
+    assert params_from_dict(doc, preset="hand").flight_stack is None
+
+
+def test_attitude_output_without_flight_stack_is_a_config_error():
+    doc = copy.deepcopy(PX4_DOC)
+    del doc["flight_stack"]
+    with pytest.raises(ConfigError) as e:
+        analyze_output(params_from_dict(doc, preset="hand"), "attitude")
+    assert e.value.key == "flight_stack" and "--output attitude" in e.value.expected
+
+
+def test_mambo_default_gains_are_unstable_on_px4s_attitude_loop():
+    # As flown: it oscillated at about 1 Hz and crashed. The linear model: a growing
+    # horizontal oscillation between 0.8 and 1.6 Hz.
+    r = analyze_attitude_output(load_params(PX4, preset="mambo_default"))
+    assert not r.stable and not r.meets(40.0, 6.0)
+    for axis in ("x", "y"):
+        a = r.models[0].axis(axis)
+        p = a.poles[0]
+        assert not a.stable and p.real > 1.0
+        assert 2 * math.pi * 0.8 < abs(p.imag) < 2 * math.pi * 1.6
+    assert r.models[0].axis("z").stable and r.models[0].axis("yaw").stable
+
+
+def test_hand_preset_sits_at_the_stability_boundary():
+    # `hand` flew on PX4. The identified model puts it within a degree of neutral: a 1 Hz
+    # pair within 0.1 1/s of the imaginary axis, far from mambo_default's +2.7 1/s.
+    r = analyze_attitude_output(load_params(PX4, preset="hand"))
+    x = r.models[0].axis("x")
+    assert abs(x.poles[0].real) < 0.1 and abs(x.poles[0].imag) == pytest.approx(6.4, abs=0.3)
+    assert r.models[0].axis("z").stable and r.models[0].axis("z").pm_deg > 45.0
+
+
+def test_tuned_attitude_preset_meets_45_deg_and_6_db_with_all_poles_in_the_left_half():
+    r = analyze_attitude_output(load_params(PX4, preset="tuned_attitude"))
+    assert r.meets(45.0, 6.0)
+    for a in r.models[0].axes:
+        assert all(p.real < 0.0 for p in a.poles), a.axis
+        if a.axis != "yaw":
+            assert a.pm_deg >= 45.0 and a.gm_up_db >= 6.0 and a.gm_down_db >= 6.0
+    assert not r.models[0].axis("yaw").loop_closed  # no yaw loop through the companion
+
+
+def test_margins_of_a_known_loop():
+    # L = K / (s + 1)^3: phase crossover at sqrt(3) where |L| = K / 8; gain crossover where
+    # K = (1 + w^2)^1.5, PM = 180 - 3 atan(w).
+    k = 2.0
+    a0 = np.array([[-1.0, 1.0, 0.0], [0.0, -1.0, 1.0], [0.0, 0.0, -1.0]])
+    b = np.array([[0.0], [0.0], [1.0]])
+    c = np.array([[-k, 0.0, 0.0]])  # L = -C (sI - A0)^-1 B
+    pm, wc, up, down, wpc = _margins(a0, b, c)
+    w = math.sqrt(k ** (2 / 3) - 1)
+    assert wc == pytest.approx(w, rel=1e-3)
+    assert pm == pytest.approx(180 - 3 * math.degrees(math.atan(w)), abs=0.1)
+    assert up == pytest.approx(20 * math.log10(8 / k), abs=0.05) and math.isinf(down)
+    assert wpc == pytest.approx(math.sqrt(3), rel=1e-3)
+
+
+@pytest.mark.parametrize("axis", ["x", "z"])
+def test_gain_margin_is_the_gain_that_destabilizes_the_real_loop(axis):
+    # Scaling the loop (the tilt or thrust command) by the reported gain margin puts a
+    # closed-loop pole on the imaginary axis: a little less is stable, a little more is not.
+    p = load_params(PX4, preset="tuned_attitude")
+    loop, _ = attitude_output_loop(p, axis)
+    a = analyze_attitude_output(p).models[0].axis(axis)
+    assert a.stable and math.isfinite(a.gm_up_db)
+    k = 10 ** (a.gm_up_db / 20)
+
+    def max_real(scale):
+        return max(np.linalg.eigvals(loop.a + scale * loop.b1 @ loop.c1).real)
+
+    assert max_real(0.98 * k) < 0.0 < max_real(1.02 * k)
+    if math.isfinite(a.gm_down_db):  # z: conditionally stable, shrinking the gain hurts too
+        kd = 10 ** (-a.gm_down_db / 20)
+        assert max_real(0.98 * kd) > 0.0 > max_real(1.02 * kd)
+    else:
+        assert axis == "x"  # x has no lower limit (the drag removes the -270 deg)

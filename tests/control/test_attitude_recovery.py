@@ -8,7 +8,8 @@ import random
 import pytest
 from harness import ClosedLoop
 
-from ude_offboard.control import ControllerParams, Reference
+from ude_offboard.config import bundled_params
+from ude_offboard.control import Reference
 from ude_offboard.control import quaternion as qm
 
 LEVEL = Reference(attitude_wxyz=qm.IDENTITY)  # Section V.C.1: q_r = [1 0 0 0], F = m g
@@ -37,7 +38,7 @@ def level_at_heading(q):
 
 
 def recover(q0, w0, duration_s=3.0, watch=None, ref=None):
-    sim = ClosedLoop(ControllerParams(), q0=q0, omega0=w0, rotor_limits=True, motor_lag_s=0.01)
+    sim = ClosedLoop(bundled_params(), q0=q0, omega0=w0, rotor_limits=True, motor_lag_s=0.01)
     ref = ref or level_at_heading(q0)
     t_hit = None
     for _ in range(round(duration_s / sim.dt_ctrl)):

@@ -1,14 +1,16 @@
 """Attitude UDE, eqs (19)-(31): closed form, antipodal invariance, saturation."""
 
 import random
+from dataclasses import replace
 
 import pytest
 
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.attitude_ude import AttitudeUde
-from ude_offboard.control.params import AttitudeUdeParams, VehicleParams
 
-VEH = VehicleParams(torque_max_nm=(10.0, 10.0, 10.0))  # no saturation unless asked for
+VEH = replace(bundled_params().vehicle, torque_max_nm=(10.0, 10.0, 10.0))  # no saturation unless
+# asked for
 
 
 def rand_state(rng):
@@ -22,7 +24,7 @@ def rand_state(rng):
 
 def test_q_e_and_minus_q_e_give_the_same_torque():
     rng = random.Random(7)
-    p = AttitudeUdeParams()
+    p = bundled_params().attitude
     for _ in range(500):
         q, w, q_m, w_m, dw_m = rand_state(rng)
         a, b, c = AttitudeUde(p, VEH), AttitudeUde(p, VEH), AttitudeUde(p, VEH)
@@ -38,7 +40,8 @@ def test_q_e_and_minus_q_e_give_the_same_torque():
 
 def test_closed_form_of_eq31():
     rng = random.Random(8)
-    p = AttitudeUdeParams(c1=(1.0, 2.0, 3.0), c2=(2.0, 3.0, 4.0), t_q_s=(0.02, 0.03, 0.05))
+    p = replace(bundled_params().attitude, c1=(1.0, 2.0, 3.0), c2=(2.0, 3.0, 4.0),
+                t_q_s=(0.02, 0.03, 0.05))
     j = VEH.inertia_kg_m2
     for _ in range(100):
         q, w, q_m, w_m, dw_m = rand_state(rng)
@@ -64,7 +67,7 @@ def test_closed_form_of_eq31():
 
 
 def test_at_the_reference_the_torque_is_the_feed_forward():
-    ude = AttitudeUde(AttitudeUdeParams(), VEH)
+    ude = AttitudeUde(bundled_params().attitude, VEH)
     q = qm.from_euler_zyx(0.3, -0.2, 1.0)
     w = (1.0, -0.5, 0.3)
     tau = ude.update(0.005, q, w, q, w, (2.0, 3.0, -1.0))
@@ -76,8 +79,8 @@ def test_at_the_reference_the_torque_is_the_feed_forward():
 
 
 def test_saturation_and_frozen_integral():
-    veh = VehicleParams()
-    ude = AttitudeUde(AttitudeUdeParams(), veh)
+    veh = bundled_params().vehicle
+    ude = AttitudeUde(bundled_params().attitude, veh)
     q = qm.from_axis_angle((1.0, 0.0, 0.0), 2.0)
     for _ in range(10):
         tau = ude.update(0.005, q, (0.0, 0.0, 0.0), qm.IDENTITY, (30.0, 0.0, 0.0),

@@ -5,14 +5,15 @@ import math
 
 import pytest
 
-from ude_offboard.control import Cascade, ControllerParams, Measurement, Reference
+from ude_offboard.config import bundled_params
+from ude_offboard.control import Cascade, Measurement, Reference
 from ude_offboard.control import quaternion as qm
 
 NAN = float("nan")
 
 
 def fresh():
-    return Cascade(ControllerParams())
+    return Cascade(bundled_params())
 
 
 def test_first_step_hover():
@@ -20,7 +21,7 @@ def test_first_step_hover():
     cmd = c.update(0.005, Measurement(pos_ned_m=(0, 0, -1)), Reference(pos_ned_m=(0, 0, -1)))
     assert cmd.valid and cmd.thrust_n == pytest.approx(0.063 * 9.81)
     assert cmd.torque_frd_nm == pytest.approx((0.0, 0.0, 0.0), abs=1e-15)
-    assert cmd.q_ref_wxyz == pytest.approx(qm.IDENTITY)
+    assert cmd.q_m_wxyz == pytest.approx(qm.IDENTITY)
 
 
 @pytest.mark.parametrize("meas, ref, dt", [
@@ -79,7 +80,7 @@ def test_attitude_only_mode_bypasses_position_and_restarts_the_reference_model()
                    Reference(attitude_wxyz=qm.IDENTITY))
     assert cmd.valid and c.state.mode == "attitude"
     assert cmd.thrust_n == pytest.approx(0.063 * 9.81)  # thrust_n None -> m g
-    assert cmd.q_ref_wxyz == pytest.approx(q_meas) and cmd.omega_ref_frd_rad_s == w
+    assert cmd.q_m_wxyz == pytest.approx(q_meas) and cmd.omega_m_frd_rad_s == w
     cmd = c.update(0.005, Measurement(q_wxyz=q_meas, omega_frd_rad_s=w),
                    Reference(attitude_wxyz=qm.IDENTITY, thrust_n=5.0))
     assert cmd.thrust_n == c.params.position.thrust_max_n and "thrust" in cmd.saturated
@@ -87,7 +88,7 @@ def test_attitude_only_mode_bypasses_position_and_restarts_the_reference_model()
     c.update(0.005, Measurement(), Reference())
     q2 = qm.from_euler_zyx(-0.3, 0.2, 0.1)
     cmd = c.update(0.005, Measurement(q_wxyz=q2), Reference(attitude_wxyz=qm.IDENTITY))
-    assert cmd.q_ref_wxyz == pytest.approx(q2)
+    assert cmd.q_m_wxyz == pytest.approx(q2)
 
 
 def test_torque_saturation_is_reported():
@@ -104,7 +105,7 @@ def test_torque_saturation_is_reported():
 def test_hybrid_controller_is_wired():
     from ude_offboard.control.hybrid import HybridAttitude, HybridPosition
 
-    p = ControllerParams(controller="hybrid")
+    p = bundled_params(controller="hybrid")
     c = Cascade(p)
     assert isinstance(c.hybrid_position, HybridPosition)
     assert isinstance(c.hybrid_attitude, HybridAttitude)

@@ -5,10 +5,11 @@ import math
 import pytest
 from harness import ClosedLoop, hover_at, lissajous
 
-from ude_offboard.control import ControllerParams, load_params
+from ude_offboard.config import bundled_params
+from ude_offboard.control import load_params
 from ude_offboard.control import quaternion as qm
 
-DEFAULT = ControllerParams()
+DEFAULT = bundled_params()
 
 
 def test_hover_holds():

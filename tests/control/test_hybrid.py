@@ -4,41 +4,43 @@ from __future__ import annotations
 
 import math
 import random
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import pytest
 from harness import ClosedLoop, hover_at, lissajous
 
 from sim_vehicle.dynamics import Inputs, RigidBody, RigidBodyParams, RigidBodyState
+from ude_offboard.config import bundled_params
 from ude_offboard.control import load_params
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.hybrid import (
-    TUNED_MAMBO,
     HybridAttitude,
     HybridParams,
     HybridPosition,
     saturate,
 )
-from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.types import Measurement, Reference
 from ude_offboard.control.vec import cross
 from ude_offboard.errors import ConfigError
 
-VEHICLE = VehicleParams()
+VEHICLE = bundled_params().vehicle
+PAPER_HYBRID = bundled_params("paper").hybrid  # Case III of [1] as printed
+DEFAULT_HYBRID = bundled_params().hybrid  # re-tuned for the Mambo (hybrid.py, item 7)
 M = VEHICLE.mass_kg
 G = VEHICLE.gravity_m_s2
 J = VEHICLE.inertia_kg_m2
 
 
 def test_defaults_are_the_papers_case_iii_values() -> None:
-    p = HybridParams()
+    p = PAPER_HYBRID
     assert p.k1 == (70.0, 70.0, 10.0) and p.k2 == (0.01, 0.01, 0.3)
     assert p.lambda1 == (10.0, 10.0, 10.0) and p.lambda2 == (10.0, 10.0, 10.0)
     assert p.delta == 0.15 and p.j_u == (0.01, 0.01, 0.02)
     assert p.kp == (0.03, 0.03, 0.01) and p.kd == (0.06, 0.06, 0.02)
     assert p.jump_energy_max == pytest.approx(2 * 0.15 * 0.06)
-    assert HybridParams(**p.as_dict()) == p
-    assert HybridParams(**TUNED_MAMBO).k2 == (0.504, 0.504, 0.756)
+    assert replace(PAPER_HYBRID, **asdict(p)) == p
+    assert DEFAULT_HYBRID.k2 == (0.504, 0.504, 0.756)
 
 
 @pytest.mark.parametrize(
@@ -57,7 +59,7 @@ def test_defaults_are_the_papers_case_iii_values() -> None:
 )
 def test_invalid_params_name_the_key(kwargs: dict, key: str) -> None:
     with pytest.raises(ConfigError) as e:
-        HybridParams(**kwargs)
+        replace(PAPER_HYBRID, **kwargs)
     assert e.value.key == key
 
 
@@ -69,7 +71,7 @@ def test_saturation_function() -> None:
 # --- position law -------------------------------------------------------------------------
 
 def test_hover_force_is_weight_up() -> None:
-    pos = HybridPosition(HybridParams(), VEHICLE)
+    pos = HybridPosition(PAPER_HYBRID, VEHICLE)
     f = pos.update(0.005, Measurement(pos_ned_m=(0, 0, -1)), Reference(pos_ned_m=(0, 0, -1)))
     assert f == pytest.approx((0.0, 0.0, M * G))
     f = pos.update(0.005, Measurement(pos_ned_m=(0, 0, -1)),
@@ -77,7 +79,7 @@ def test_hover_force_is_weight_up() -> None:
     assert f == pytest.approx((-M, 2 * M, M * (G - 0.5)))
 
 
-@pytest.mark.parametrize("params", [HybridParams(), HybridParams(**TUNED_MAMBO)])
+@pytest.mark.parametrize("params", [PAPER_HYBRID, DEFAULT_HYBRID])
 def test_feedback_is_stabilizing(params: HybridParams) -> None:
     """Unsaturated: d(v_e)/dt = -(k2/m) (v_e + k1 xi_e) with dv/dt = g - F_xi/m (eq 6)."""
     pos = HybridPosition(params, VEHICLE)
@@ -99,7 +101,7 @@ def test_feedback_is_stabilizing(params: HybridParams) -> None:
 
 
 def test_nested_saturation_levels() -> None:
-    p = HybridParams(**TUNED_MAMBO)
+    p = DEFAULT_HYBRID
     pos = HybridPosition(p, VEHICLE)
     # Large position error, zero velocity: inner term saturates at lambda1, the force at
     # k2 lambda1 < lambda2.
@@ -113,13 +115,13 @@ def test_nested_saturation_levels() -> None:
 
 
 def test_axis_modes() -> None:
-    pos = HybridPosition(HybridParams(**TUNED_MAMBO), VEHICLE)
+    pos = HybridPosition(DEFAULT_HYBRID, VEHICLE)
     meas = Measurement(pos_ned_m=(0.5, -0.5, -0.5), vel_ned_m_s=(0.1, 0.2, 0.3))
     ref = Reference(pos_ned_m=(0, 0, -1), acc_ned_m_s2=(0.1, 0.0, 0.0),
                     axis_modes=("off", "vel", "pos"))
     f = pos.update(0.005, meas, ref)
     assert f[0] == pytest.approx(-M * 0.1)  # feed-forward only
-    vel_only = HybridPosition(HybridParams(**TUNED_MAMBO), VEHICLE).update(
+    vel_only = HybridPosition(DEFAULT_HYBRID, VEHICLE).update(
         0.005, Measurement(vel_ned_m_s=(0.1, 0.2, 0.3)), Reference(axis_modes=("pos",) * 3))
     assert f[1] == pytest.approx(vel_only[1])  # position error ignored
     assert pos.xi_e[1] == 0.0 and pos.xi_e[2] == pytest.approx(-0.5)
@@ -138,7 +140,7 @@ def random_vec(rng: random.Random, s: float) -> tuple[float, float, float]:
 def test_error_kinematics_frame_choice() -> None:
     """With w~* = w - R(q_e)' w_d, dq_e/dt = 1/2 q_e (x) [0, w~*] exactly."""
     rng = random.Random(3)
-    att = HybridAttitude(HybridParams(), VEHICLE)
+    att = HybridAttitude(PAPER_HYBRID, VEHICLE)
     h = 1e-6
     for _ in range(50):
         q, q_d = random_quat(rng), random_quat(rng)
@@ -153,7 +155,7 @@ def test_error_kinematics_frame_choice() -> None:
 
 def test_following_the_desired_motion_with_an_offset_gives_zero_rate_error() -> None:
     rng = random.Random(5)
-    att = HybridAttitude(HybridParams(), VEHICLE)
+    att = HybridAttitude(PAPER_HYBRID, VEHICLE)
     for _ in range(20):
         q_d, q_c = random_quat(rng), random_quat(rng)
         w_d = random_vec(rng, 3.0)
@@ -165,7 +167,7 @@ def test_following_the_desired_motion_with_an_offset_gives_zero_rate_error() -> 
 def test_feed_forward_on_the_reference_is_the_printed_one() -> None:
     """At q = q_d, w = w_d: tau = J dw_r - S(J w_r) w_r = J dw_r + w_r x J w_r."""
     rng = random.Random(7)
-    att = HybridAttitude(HybridParams(), VEHICLE)
+    att = HybridAttitude(PAPER_HYBRID, VEHICLE)
     for _ in range(20):
         q_d = random_quat(rng)
         w_d, dw_d = random_vec(rng, 5.0), random_vec(rng, 20.0)
@@ -177,7 +179,7 @@ def test_feed_forward_on_the_reference_is_the_printed_one() -> None:
 
 
 def test_torque_signs_and_units() -> None:
-    p = HybridParams()
+    p = PAPER_HYBRID
     att = HybridAttitude(p, VEHICLE)
     # Rolled +10 deg right: the law rolls back left, kp sin(5 deg) N m.
     q = qm.from_axis_angle((1.0, 0.0, 0.0), math.radians(10.0))
@@ -201,8 +203,8 @@ def test_antipodal_quaternions_give_the_same_torque() -> None:
     for _ in range(50):
         q, q_d = random_quat(rng), random_quat(rng)
         w, w_d, dw_d = random_vec(rng, 3.0), random_vec(rng, 3.0), random_vec(rng, 3.0)
-        a = HybridAttitude(HybridParams(), VEHICLE)
-        b = HybridAttitude(HybridParams(), VEHICLE)
+        a = HybridAttitude(PAPER_HYBRID, VEHICLE)
+        b = HybridAttitude(PAPER_HYBRID, VEHICLE)
         ta = a.update(0.005, q, w, q_d, w_d, dw_d)
         tb = b.update(0.005, tuple(-x for x in q), w, q_d, w_d, dw_d)
         assert ta == pytest.approx(tb, abs=1e-12)
@@ -215,7 +217,7 @@ def attitude_with_error(q_e0_sign: float, angle_rad: float, axis=(0.3, -0.5, 0.8
 
 
 def test_h_jumps_when_it_should() -> None:
-    att = HybridAttitude(HybridParams(), VEHICLE)
+    att = HybridAttitude(PAPER_HYBRID, VEHICLE)
     zero = (0.0, 0.0, 0.0)
     # First update: h = sgn(q_e0).
     att.update(0.005, qm.from_axis_angle((1, 0, 0), 2.0), zero, qm.IDENTITY, zero, zero)
@@ -241,13 +243,13 @@ def test_energy_gate_delays_the_jump_while_turning_fast() -> None:
     zero = (0.0, 0.0, 0.0)
     q_far = qm.from_axis_angle((1, 0, 0), 2.0 * math.acos(-0.5))  # q_e0 = -0.5
     for gate, expect_h in ((True, 1), (False, -1)):
-        att = HybridAttitude(HybridParams(energy_gate=gate), VEHICLE)
+        att = HybridAttitude(replace(PAPER_HYBRID, energy_gate=gate), VEHICLE)
         att.update(0.005, qm.IDENTITY, zero, qm.IDENTITY, zero, zero)
         att.update(0.005, q_far, (2.0, 0.0, 0.0), qm.IDENTITY, zero, zero)
         assert att.energy > att.params.jump_energy_max
         assert att.h == expect_h
     # Once the rate has dropped the gated controller jumps too.
-    att = HybridAttitude(HybridParams(), VEHICLE)
+    att = HybridAttitude(PAPER_HYBRID, VEHICLE)
     att.update(0.005, qm.IDENTITY, zero, qm.IDENTITY, zero, zero)
     att.update(0.005, q_far, (2.0, 0.0, 0.0), qm.IDENTITY, zero, zero)
     att.update(0.005, q_far, (0.2, 0.0, 0.0), qm.IDENTITY, zero, zero)
@@ -270,10 +272,10 @@ def count_jumps_near_half_turn(params: HybridParams, steps: int = 4000) -> int:
 
 
 def test_no_chattering_under_noise_near_q_e0_zero() -> None:
-    assert count_jumps_near_half_turn(HybridParams()) <= 1
-    assert count_jumps_near_half_turn(HybridParams(energy_gate=False)) <= 1
+    assert count_jumps_near_half_turn(PAPER_HYBRID) <= 1
+    assert count_jumps_near_half_turn(replace(PAPER_HYBRID, energy_gate=False)) <= 1
     # Without hysteresis (delta -> 0) the same noise makes h chatter: the test has teeth.
-    assert count_jumps_near_half_turn(HybridParams(delta=1e-6, energy_gate=False)) > 500
+    assert count_jumps_near_half_turn(replace(PAPER_HYBRID, delta=1e-6, energy_gate=False)) > 500
 
 
 def fly_attitude(params: HybridParams, q0: qm.Quat, w0, seconds: float = 3.0):
@@ -296,7 +298,7 @@ def test_recovers_large_attitudes_with_torque_limits(seed: int) -> None:
     rng = random.Random(seed)
     q0 = random_quat(rng)
     w0 = random_vec(rng, 5.0)
-    state, att, tilt_ok_at = fly_attitude(HybridParams(), q0, w0, seconds=4.0)
+    state, att, tilt_ok_at = fly_attitude(PAPER_HYBRID, q0, w0, seconds=4.0)
     assert tilt_ok_at is not None and tilt_ok_at < 3.0
     assert qm.tilt_rad(state.q_wxyz) < math.radians(3.0)
     assert abs(att.q_e[0]) > 0.99  # at one of the two equilibria q_e = +/-1
@@ -314,8 +316,8 @@ def hybrid_params(preset: str):
 def test_default_preset_hybrid_is_the_tuned_set() -> None:
     p = hybrid_params("default")
     assert p.controller == "hybrid"
-    assert p.hybrid == HybridParams(**TUNED_MAMBO)
-    assert hybrid_params("paper").hybrid == HybridParams()
+    assert p.hybrid.k2 == (0.504, 0.504, 0.756) and p.hybrid.kd == (0.07, 0.08, 0.1)
+    assert hybrid_params("paper").hybrid.k2 == (0.01, 0.01, 0.3)
 
 
 def test_tracks_the_lissajous_nominally() -> None:

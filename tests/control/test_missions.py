@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from ude_offboard.control.missions import CsvTrajectory, Hover, Lissajous, Mission
-from ude_offboard.control.types import Measurement, Reference
+from ude_offboard.control.missions import CsvTrajectory, Hover, Lissajous
+from ude_offboard.control.types import Measurement, Mission, Reference
 from ude_offboard.errors import ConfigError
 
 MEAS = Measurement()

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from ude_offboard.config import bundled_params
 from ude_offboard.control import (
-    ControllerParams,
     load_params,
     params_from_dict,
     params_to_dict,
@@ -34,18 +34,15 @@ def test_paper_preset_is_table_1_as_printed():
     assert h.j_u == (0.01, 0.01, 0.02) and h.kp == (0.03, 0.03, 0.01)
     assert h.kd == (0.06, 0.06, 0.02)
     assert p.vehicle.mass_kg == 0.063
-    from ude_offboard.control.toss_recovery import TossParams
 
-    assert p.toss == TossParams()  # Section V.C.1 thresholds as printed
+    assert p.toss == bundled_params().toss  # Section V.C.1 thresholds as printed
     assert p.vehicle.inertia_kg_m2 == (5.82857e-5, 7.16914e-5, 1.0e-4)
 
 
-def test_default_preset_matches_the_dataclass_defaults():
+def test_bundled_params_is_the_default_preset_of_the_bundled_config():
     p = load_params(CONFIG)
-    assert p.preset == "default"
-    d = ControllerParams()
-    assert (p.position, p.reference_model, p.attitude, p.vehicle) == (
-        d.position, d.reference_model, d.attitude, d.vehicle)
+    assert p.preset == "default" and bundled_params() == p
+    assert p.position.t_xi_s == pytest.approx((1 / 15, 1 / 15, 1 / 20))
 
 
 @pytest.mark.parametrize("preset", ["paper", "default"])
@@ -121,9 +118,40 @@ def test_unknown_preset_and_controller_override():
     assert e.value.key == "presets.default.controller"
 
 
-def test_missing_sections_take_the_defaults():
-    p = params_from_dict({"presets": {"bare": {}}}, preset="bare")
-    assert p.position == ControllerParams().position and p.preset == "bare"
+@pytest.mark.parametrize("path, key", [
+    (("presets", "default", "position", "k1"), "presets.default.position.k1"),
+    (("presets", "default", "position", "init"), "presets.default.position.init"),
+    (("presets", "default", "attitude"), "presets.default.attitude"),
+    (("presets", "default", "controller"), "presets.default.controller"),
+    (("vehicle", "mass_kg"), "vehicle.mass_kg"),
+    (("vehicle",), "vehicle"),
+])
+def test_a_missing_key_is_an_error_naming_it(path, key):
+    """The presets are the one source of the gains: nothing missing is filled in."""
+    with pytest.raises(ConfigError) as e:
+        params_from_dict(broken(path, KeyError), preset="default")
+    assert e.value.key == key and e.value.found == "missing"
+
+
+def test_empty_preset_and_empty_config_are_errors():
+    with pytest.raises(ConfigError) as e:
+        params_from_dict({"presets": {"bare": {}}}, preset="bare")
+    assert e.value.key == "vehicle"
+    with pytest.raises(ConfigError) as e:
+        params_from_dict({"vehicle": DOC["vehicle"], "presets": {"bare": {}}}, preset="bare")
+    assert e.value.key.startswith("presets.bare.") and e.value.found == "missing"
+    with pytest.raises(ConfigError):
+        params_from_dict({})
+
+
+def test_hybrid_and_toss_tables_are_optional_until_used():
+    doc = copy.deepcopy(DOC)
+    del doc["presets"]["default"]["hybrid"], doc["presets"]["default"]["toss"]
+    p = params_from_dict(doc)
+    assert p.hybrid is None and p.toss is None
+    with pytest.raises(ConfigError) as e:
+        params_from_dict(doc, controller="hybrid")
+    assert e.value.key == "presets.default.hybrid"
 
 
 def test_file_errors(tmp_path):

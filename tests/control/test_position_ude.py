@@ -1,18 +1,20 @@
 """Position UDE, eqs (5)-(12): closed form, axis modes, initialization, anti-windup."""
 
+from dataclasses import replace
+
 import pytest
 
-from ude_offboard.control.params import PositionUdeParams, VehicleParams
+from ude_offboard.config import bundled_params
 from ude_offboard.control.position_ude import PositionUde
 from ude_offboard.control.types import Measurement, Reference
 
-VEH = VehicleParams()
+VEH = bundled_params().vehicle
 M, G = VEH.mass_kg, VEH.gravity_m_s2
 
 
 def make(tilt_max_deg=80.0, **kw):
-    p = PositionUdeParams(k1=(1.0, 2.0, 3.0), k2=(2.0, 3.0, 4.0), t_xi_s=(0.1, 0.05, 0.04),
-                          tilt_max_deg=tilt_max_deg, **kw)
+    p = replace(bundled_params().position, k1=(1.0, 2.0, 3.0), k2=(2.0, 3.0, 4.0),
+                t_xi_s=(0.1, 0.05, 0.04), tilt_max_deg=tilt_max_deg, **kw)
     return PositionUde(p, VEH), p
 
 

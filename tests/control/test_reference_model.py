@@ -2,12 +2,15 @@
 
 import math
 import random
+from dataclasses import replace
 
 import pytest
 
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import ReferenceModelParams
 from ude_offboard.control.reference_model import ReferenceModel
+
+RM = bundled_params().reference_model
 
 
 def random_unit(rng):
@@ -17,7 +20,7 @@ def random_unit(rng):
 @pytest.mark.parametrize("seed", range(20))
 def test_stays_on_s3_and_converges(seed):
     rng = random.Random(seed)
-    rm = ReferenceModel(ReferenceModelParams(a_m1=(100.0, 100.0, 25.0), a_m2=(20.0, 20.0, 10.0)))
+    rm = ReferenceModel(replace(RM, a_m1=(100.0, 100.0, 25.0), a_m2=(20.0, 20.0, 10.0)))
     q0 = random_unit(rng)
     q_r = random_unit(rng)
     w0 = tuple(rng.uniform(-10, 10) for _ in range(3))
@@ -31,7 +34,7 @@ def test_stays_on_s3_and_converges(seed):
 
 
 def test_q_r_and_minus_q_r_are_the_same_target():
-    p = ReferenceModelParams(a_m1=(100.0, 100.0, 25.0), a_m2=(20.0, 20.0, 10.0))
+    p = replace(RM, a_m1=(100.0, 100.0, 25.0), a_m2=(20.0, 20.0, 10.0))
     a, b = ReferenceModel(p), ReferenceModel(p)
     q0 = qm.from_euler_zyx(2.5, -0.4, 1.0)
     q_r = qm.from_euler_zyx(0.0, 0.0, 0.3)
@@ -45,7 +48,7 @@ def test_q_r_and_minus_q_r_are_the_same_target():
 def test_small_angle_step_is_the_linear_second_order_response():
     # theta_m'' = -a1 (theta_m - theta_r) - a2 theta_m'; a1 = 100, a2 = 20: critically damped
     # at 10 rad/s, theta_m(t) = theta_r (1 - (1 + 10 t) e^{-10 t}).
-    rm = ReferenceModel(ReferenceModelParams(a_m1=(100.0, 100.0, 25.0),
+    rm = ReferenceModel(replace(RM, a_m1=(100.0, 100.0, 25.0),
                                              a_m2=(20.0, 20.0, 10.0)))
     theta_r = 0.01
     q_r = qm.from_axis_angle((1.0, 0.0, 0.0), theta_r)
@@ -61,7 +64,7 @@ def test_small_angle_step_is_the_linear_second_order_response():
 
 
 def test_domega_is_eq14_at_the_reported_state():
-    p = ReferenceModelParams(a_m1=(50.0, 60.0, 70.0), a_m2=(5.0, 6.0, 7.0))
+    p = replace(RM, a_m1=(50.0, 60.0, 70.0), a_m2=(5.0, 6.0, 7.0))
     rm = ReferenceModel(p)
     q_r = qm.from_euler_zyx(0.2, -0.1, 0.4)
     rm.update(0.01, q_r, qm.from_euler_zyx(-0.5, 0.3, 0.0), (1.0, -2.0, 0.5))

@@ -4,21 +4,21 @@ paper's release attitude against the rigid body with rotor limits and against th
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from harness import ClosedLoop
 
+from ude_offboard.config import bundled_params
 from ude_offboard.control import Cascade, Command, load_params
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.missions import Mission
-from ude_offboard.control.params import VehicleParams
-from ude_offboard.control.toss_recovery import STAGE_NAMES, TossParams, TossRecovery
-from ude_offboard.control.types import Measurement
+from ude_offboard.control.toss_recovery import STAGE_NAMES, TossRecovery
+from ude_offboard.control.types import Measurement, Mission
 from ude_offboard.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
-VEHICLE = VehicleParams()
+VEHICLE = bundled_params().vehicle
 G = VEHICLE.gravity_m_s2
 HELD = (0.0, 0.0, -G)  # specific force in the hand, level
 FREE = (0.0, 0.0, 0.0)
@@ -32,10 +32,10 @@ def meas(accel=FREE, q=qm.IDENTITY, omega=(0.0, 0.0, 0.0), pos=(0.0, 0.0, -1.5),
 
 
 def test_defaults_are_the_papers_thresholds() -> None:
-    p = TossParams()
+    p = bundled_params().toss
     assert (p.launch_accel_m_s2, p.launch_window_s, p.level_angle_deg, p.level_rate_rad_s,
             p.height_m, p.vz_max_m_s, p.vxy_max_m_s) == (3.0, 0.02, 10.0, 1.0, 1.0, 0.5, 0.2)
-    assert isinstance(TossRecovery(), Mission)
+    assert isinstance(TossRecovery(bundled_params().toss, VEHICLE), Mission)
     assert [STAGE_NAMES[k] for k in range(1, 6)] == [
         "launch detection", "attitude", "height", "horizontal velocity", "position hold"]
 
@@ -50,7 +50,7 @@ def test_defaults_are_the_papers_thresholds() -> None:
 )
 def test_invalid_params_name_the_key(kwargs: dict, key: str) -> None:
     with pytest.raises(ConfigError) as e:
-        TossParams(**kwargs)
+        replace(bundled_params().toss, **kwargs)
     assert e.value.key == key
 
 
@@ -66,7 +66,7 @@ def feed(mission: TossRecovery, t0: float, t1: float, rate_hz: float, accel) -> 
 
 
 def test_waits_in_the_hand_with_motors_off() -> None:
-    m = TossRecovery()
+    m = TossRecovery(bundled_params().toss, VEHICLE)
     q_hand = qm.from_euler_zyx(0.3, -1.0, 2.0)
     for k in range(200):
         ref = m.reference(0.005 * k, meas(accel=qm.rotate_inverse(q_hand, (0, 0, -G)),
@@ -79,7 +79,7 @@ def test_waits_in_the_hand_with_motors_off() -> None:
 
 @pytest.mark.parametrize("rate_hz", [200.0, 1000.0])
 def test_launch_is_the_20ms_average_below_3(rate_hz: float) -> None:
-    m = TossRecovery()
+    m = TossRecovery(bundled_params().toss, VEHICLE)
     assert feed(m, 0.0, 1.0, rate_hz, HELD) is None
     t_launch = feed(m, 1.0, 1.2, rate_hz, FREE)
     assert t_launch is not None
@@ -94,7 +94,7 @@ def test_launch_is_the_20ms_average_below_3(rate_hz: float) -> None:
 
 
 def test_a_short_dip_is_not_a_launch() -> None:
-    m = TossRecovery()
+    m = TossRecovery(bundled_params().toss, VEHICLE)
     feed(m, 0.0, 0.5, 200.0, HELD)
     m.reference(0.5, meas(accel=FREE))  # one free-fall-like sample (a jolt)
     feed(m, 0.505, 1.0, 200.0, HELD)
@@ -106,7 +106,7 @@ def test_a_short_dip_is_not_a_launch() -> None:
 
 
 def test_needs_a_full_window_and_ignores_bad_samples() -> None:
-    m = TossRecovery()
+    m = TossRecovery(bundled_params().toss, VEHICLE)
     # Switched on already falling: no decision before 20 ms of data.
     m.reference(0.0, meas(accel=FREE))
     m.reference(0.01, meas(accel=(float("nan"), 0.0, 0.0)))
@@ -118,7 +118,7 @@ def test_needs_a_full_window_and_ignores_bad_samples() -> None:
 
 
 def launched(**params) -> TossRecovery:
-    m = TossRecovery(TossParams(**params))
+    m = TossRecovery(replace(bundled_params().toss, **params), VEHICLE)
     feed(m, 0.0, 0.1, 200.0, HELD)
     assert feed(m, 0.1, 0.2, 200.0, FREE) is not None
     return m
@@ -187,7 +187,8 @@ def test_stage_4_to_5_captures_the_position() -> None:
 
 
 def test_one_stage_per_step_and_custom_height() -> None:
-    m = TossRecovery(TossParams(height_m=1.6), hold_duration_s=1.0)
+    m = TossRecovery(replace(bundled_params().toss, height_m=1.6), VEHICLE,
+                     hold_duration_s=1.0)
     feed(m, 0.0, 0.1, 200.0, HELD)
     stages = []
     for k in range(10):
@@ -220,7 +221,7 @@ class Runner:
 
 def fly_toss(pos0, vel0, omega0, seconds=8.0, controller="ude"):
     params = load_params(ROOT / "configs" / "mambo.toml", preset="default", controller=controller)
-    mission = TossRecovery(TossParams(), params.vehicle)
+    mission = TossRecovery(bundled_params().toss, params.vehicle)
     # In the hand for 0.5 s before the release (mission time < 0).
     for k in range(100):
         mission.reference(-0.5 + 0.005 * k, meas(accel=qm.rotate_inverse(RELEASE_Q, (0, 0, -G)),

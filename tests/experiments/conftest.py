@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ude_offboard.experiments import ExperimentResult, run_experiment
+from ude_offboard.analysis.experiments import ExperimentResult, run_experiment
 
 DURATIONS = {"case2": 40.0, "case3": 40.0}
 

@@ -7,12 +7,12 @@ import math
 
 import pytest
 
-from ude_offboard.experiments import (
+from ude_offboard.analysis.experiments import (
     CASE1_WINDOW_AFTER_LAUNCH_S,
     PAPER_TABLE2,
     format_result,
-    read_records,
 )
+from ude_offboard.log import read_log
 
 pytestmark = pytest.mark.slow
 
@@ -21,7 +21,7 @@ def test_flight_completes_and_launch_is_detected_from_the_accelerometer(case1) -
     assert case1.ok
     m = case1.metrics
     assert m["launch_detected"]
-    recs = [r for r in read_records(case1.flights["case1_ude"]["log"]) if r["active"]]
+    recs = [r for r in read_log(case1.flights["case1_ude"]["log"]).state_records() if r["active"]]
     norm = [math.sqrt(sum(a * a for a in r["accel_frd_m_s2"])) for r in recs]
     first2 = next(i for i, r in enumerate(recs) if r["stage"] == 2)
     # Held in the hand: the accelerometer reads the hand's reaction (|a| ~ g) ...
@@ -40,7 +40,7 @@ def test_all_five_stages_in_order_then_hover(case1) -> None:
     assert m["stages_reached"] == [1, 2, 3, 4, 5]
     t = [m["stage_times_mission_s"][str(k)] for k in (1, 2, 3, 4, 5)]
     assert t == sorted(t)
-    recs = [r for r in read_records(case1.flights["case1_ude"]["log"]) if r["active"]]
+    recs = [r for r in read_log(case1.flights["case1_ude"]["log"]).state_records() if r["active"]]
     stages = [r["stage"] for r in recs]
     assert all(b >= a for a, b in itertools.pairwise(stages))
     hold = recs[-1]["pos_ref_ned_m"]

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from ude_offboard.experiments import format_result
+from ude_offboard.analysis.experiments import format_result
 
 pytestmark = pytest.mark.slow
 

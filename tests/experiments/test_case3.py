@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import pytest
 
-from ude_offboard.experiments import LISSAJOUS_CLOCK_OFFSET_S, format_result
+from ude_offboard.analysis.experiments import LISSAJOUS_CLOCK_OFFSET_S, format_result
 
 pytestmark = pytest.mark.slow
 

@@ -7,8 +7,8 @@ import json
 
 import pytest
 
+from ude_offboard.analysis.experiments import format_result
 from ude_offboard.cli import main
-from ude_offboard.experiments import format_result
 
 pytestmark = pytest.mark.slow
 

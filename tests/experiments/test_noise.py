@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from ude_offboard.experiments import NOISE_SENSORS
+from ude_offboard.analysis.experiments import NOISE_SENSORS
 from ude_offboard.log import read_log
 
 pytestmark = pytest.mark.slow

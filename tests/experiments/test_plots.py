@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
+from ude_offboard.analysis.plots import FIG_SIZE_PX, plot_experiment
 from ude_offboard.cli import main
-from ude_offboard.plots import FIG_SIZE_PX, plot_experiment
 
 pytestmark = pytest.mark.slow
 

@@ -7,9 +7,7 @@ import math
 
 import pytest
 
-from ude_offboard.cli import _parser
-from ude_offboard.control import quaternion as qm
-from ude_offboard.experiments import (
+from ude_offboard.analysis.experiments import (
     CASE1_WINDOW_AFTER_LAUNCH_S,
     NOISE_SENSORS,
     ExperimentResult,
@@ -21,6 +19,8 @@ from ude_offboard.experiments import (
     step_metrics,
     step_time_from_scenario,
 )
+from ude_offboard.cli import _parser
+from ude_offboard.control import quaternion as qm
 
 G = 9.81
 
@@ -120,7 +120,7 @@ def test_cli_parser() -> None:
 
 
 def test_unanswered_ticks_counts_only_the_controlled_flight() -> None:
-    from ude_offboard.experiments import unanswered_ticks
+    from ude_offboard.analysis.experiments import unanswered_ticks
 
     recs = [{"active": False, "sent": False}, {"active": True, "sent": True},
             {"active": True, "sent": False}, {"active": False, "sent": True}]
@@ -130,7 +130,7 @@ def test_unanswered_ticks_counts_only_the_controlled_flight() -> None:
 def test_plots_without_matplotlib_say_what_to_install(monkeypatch) -> None:
     import sys
 
-    from ude_offboard import plots
+    from ude_offboard.analysis import plots
     from ude_offboard.errors import ConfigError
 
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from ude_offboard.report_cli import report_from_log
-from ude_offboard.runner import fly_simulated
+from ude_offboard.analysis.report import report_from_log
+from ude_offboard.flight.simulated import fly_simulated
 
 CASE2 = {"mission": "lissajous", "duration_s": 60.0, "preset": "default"}
 

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ude_offboard.config import bundled_config
 from ude_offboard.log import read_log
 
 
@@ -32,10 +33,16 @@ def test_demo_exits_0_and_prints_the_table(tmp_path: Path) -> None:
 
 def test_cli_errors_map_to_exit_codes(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
-    bad.write_text("[vehicle]\nmass_kg = -1\n[presets.default]\n")
+    # The bundled config with one bad value (a partial config is an error of its own).
+    bad.write_text(bundled_config().read_text().replace("mass_kg = 0.063", "mass_kg = -1"))
     p = subprocess.run([*_cli(), "analyze", str(bad)], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2 and "vehicle.mass_kg" in p.stderr
+    partial = tmp_path / "partial.toml"
+    partial.write_text("[vehicle]\nmass_kg = 1.0\n[presets.default]\n")
+    p = subprocess.run([*_cli(), "analyze", str(partial)], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and "missing" in p.stderr and "vehicle." in p.stderr
     p = subprocess.run([*_cli(), "fly", "--connect", "nonsense:1:2", "--duration", "1"],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 3 and "link error" in p.stderr

@@ -14,10 +14,10 @@ import threading
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ude_offboard.config import load_params
-from ude_offboard.paths import default_config_path, scenario_path
-from ude_offboard.report_cli import report_from_log
-from ude_offboard.runner import LOCKSTEP_STALE_S, FlightSpec, fly
+from ude_offboard.analysis.report import report_from_log
+from ude_offboard.config import bundled_config, load_params, scenario_path
+from ude_offboard.flight import FlightSpec, fly
+from ude_offboard.flight.simulated import LOCKSTEP_STALE_S
 
 
 class Relay:
@@ -88,7 +88,7 @@ def test_flight_survives_a_hostile_link(tmp_path) -> None:
     log = tmp_path / "hostile.mcap"
     spec = FlightSpec(connect=f"udpin:127.0.0.1:{port}", mission="hover", duration_s=8.0,
                       output="actuator", log_path=str(log), stale_s=LOCKSTEP_STALE_S)
-    params = load_params(default_config_path())
+    params = load_params(bundled_config())
     relay = Relay(port)
     sims: list[SimVehicle] = []
     links = []

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from ude_offboard.flight.simulated import fly_simulated
 from ude_offboard.log import read_log
-from ude_offboard.runner import fly_simulated
 
 
 def _flight(path, seed: int) -> tuple[list[dict], list[bytes]]:

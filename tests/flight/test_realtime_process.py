@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from ude_offboard.report_cli import report_from_log
+from ude_offboard.analysis.report import report_from_log
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -164,11 +164,13 @@ def test_ctrl_c_stops_cleanly(vehicle_port, tmp_path) -> None:
     # The vehicle accepted the land command (MAV_CMD_NAV_LAND = 21)...
     acks = [m.value for m in contents.decoded("rx", "COMMAND_ACK")]
     assert any(a["command"] == 21 and a["result"] == 0 for a in acks)
-    # ...and is landing on its own: its heartbeat says AUTO.LAND, to whoever listens now.
+    # ...and the companion saw it land and disarm before it exited 0 (an honest end).
+    texts = [e.value["text"] for e in contents.messages("/ude/events")]
+    assert any(t.startswith("touchdown") for t in texts) and "disarmed" in texts
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     try:
         hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
     finally:
         gcs.close()
     assert hb is not None
-    assert ((hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF) == (4, 6)
+    assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED

@@ -6,10 +6,10 @@ import random
 
 import pytest
 
+from ude_offboard.analysis.report import report_from_log
 from ude_offboard.cli import main
+from ude_offboard.flight.replay import rerun
 from ude_offboard.log import read_log
-from ude_offboard.replay import rerun
-from ude_offboard.report_cli import report_from_log
 
 
 @pytest.mark.parametrize("fixture", ["case2_actuator", "case2_attitude"])
@@ -70,7 +70,7 @@ def test_resend_to_a_ground_station_gives_the_exact_frames(case2_actuator) -> No
     import threading
     import time
 
-    from ude_offboard.replay import resend
+    from ude_offboard.flight.replay import resend
 
     log, _, _ = case2_actuator
     frames = [m.data for m in read_log(str(log)).frames("rx")]

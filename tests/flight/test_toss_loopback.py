@@ -5,8 +5,8 @@ from __future__ import annotations
 import itertools
 
 from ude_offboard.control import quaternion as qm
+from ude_offboard.flight.simulated import fly_simulated
 from ude_offboard.log import read_log
-from ude_offboard.runner import fly_simulated
 
 
 def test_toss_recovery_passes_all_five_stages(tmp_path) -> None:

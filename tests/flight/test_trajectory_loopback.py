@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from ude_offboard.replay import rerun
-from ude_offboard.report_cli import report_from_log
-from ude_offboard.runner import fly_simulated
+from ude_offboard.analysis.report import report_from_log
+from ude_offboard.flight.replay import rerun
+from ude_offboard.flight.simulated import fly_simulated
 
 CSV = """t, x, y, z, yaw
 0, 0.0, 0.0, -1.0, 0.0

@@ -58,6 +58,8 @@ class FakeVehicle:
     position_every: int = 1          # send LOCAL_POSITION_NED every n-th tick
     dt_s: float = 0.005
     armed: bool = False
+    land_duration_s: float = 0.5  # LAND to disarm (None: never disarms)
+    land_started_s: float | None = None
     custom_mode: int = -1
     t_ms: int = 1000
     tick_count: int = 0
@@ -151,8 +153,15 @@ class FakeVehicle:
             return self._ack(c, result)
         if c == mavlink.MAV_CMD_NAV_LAND:
             self.custom_mode = PX4_AUTO_LAND if self.flavour == "px4" else AP_LAND
+            self.land_started_s = now_s
             return self._ack(c, accepted)
         return self._ack(c, mavlink.MAV_RESULT_UNSUPPORTED)
+
+    def land_progress(self, now_s: float) -> None:
+        """After LAND: on the ground and disarmed `land_duration_s` later (PX4 auto-disarms)."""
+        if self.land_started_s is not None and self.armed and \
+                now_s - self.land_started_s >= self.land_duration_s:
+            self.armed = False
 
     def failsafe(self, now_s: float) -> None:
         """Offboard-loss: no setpoint for loss_timeout_s in OFFBOARD -> POSCTL."""
@@ -187,6 +196,7 @@ class Harness:
         now = self.now_s
         v = self.vehicle
         v.failsafe(now)
+        v.land_progress(now)
         msgs = self._inbox
         self._inbox = []
         if self.heartbeat_on and now >= self._next_hb:

@@ -9,15 +9,15 @@ import struct
 import pytest
 from linkfakes import Wire
 
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as quat
-from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.types import Command
 from ude_offboard.link import codec
 from ude_offboard.link.codec import TelemetryAssembler
 from ude_offboard.link.connection import mavlink
 from ude_offboard.link.profiles import ARDUPILOT, PX4
 
-VEHICLE = VehicleParams()
+VEHICLE = bundled_params().vehicle
 F32 = 1e-6
 
 
@@ -31,8 +31,8 @@ def over_wire(msg):
 
 def cmd(**kw) -> Command:
     base = dict(thrust_n=0.7, torque_frd_nm=(0.001, -0.002, 0.0005),
-                q_ref_wxyz=quat.from_euler_zyx(0.1, -0.2, 0.3),
-                omega_ref_frd_rad_s=(0.4, -0.5, 0.6), valid=True)
+                q_m_wxyz=quat.from_euler_zyx(0.1, -0.2, 0.3),
+                omega_m_frd_rad_s=(0.4, -0.5, 0.6), valid=True)
     base.update(kw)
     return Command(**base)
 
@@ -51,8 +51,8 @@ def test_attitude_target_round_trip(profile):
     d = codec.decode_setpoint(back, VEHICLE)
     assert d.valid
     assert d.thrust_n == pytest.approx(c.thrust_n, rel=F32)
-    assert d.q_ref_wxyz == pytest.approx(c.q_ref_wxyz, abs=F32)
-    assert d.omega_ref_frd_rad_s == pytest.approx(c.omega_ref_frd_rad_s, rel=F32)
+    assert d.q_m_wxyz == pytest.approx(c.q_m_wxyz, abs=F32)
+    assert d.omega_m_frd_rad_s == pytest.approx(c.omega_m_frd_rad_s, rel=F32)
     assert back.thrust == f32(c.thrust_n / VEHICLE.thrust_max_n)
 
 
@@ -88,7 +88,7 @@ def test_normalization_clips_to_wire_ranges():
 def test_quaternion_is_sent_unit_and_unchanged_in_frame():
     # 90 deg yaw (nose east): body x maps to NED east. A non-unit input is normalized.
     q = quat.from_axis_angle((0.0, 0.0, 1.0), math.pi / 2)
-    msg = over_wire(codec.attitude_target(cmd(q_ref_wxyz=tuple(2.0 * x for x in q)),
+    msg = over_wire(codec.attitude_target(cmd(q_m_wxyz=tuple(2.0 * x for x in q)),
                                           VEHICLE, PX4, 0))
     assert tuple(msg.q) == pytest.approx(q, abs=F32)
     assert quat.rotate(tuple(msg.q), (1.0, 0.0, 0.0)) == pytest.approx((0.0, 1.0, 0.0),
@@ -98,9 +98,9 @@ def test_quaternion_is_sent_unit_and_unchanged_in_frame():
 @pytest.mark.parametrize("bad", [
     dict(valid=False),
     dict(thrust_n=math.nan),
-    dict(q_ref_wxyz=(math.nan, 0.0, 0.0, 0.0)),
-    dict(q_ref_wxyz=(0.0, 0.0, 0.0, 0.0)),
-    dict(omega_ref_frd_rad_s=(0.0, math.inf, 0.0)),
+    dict(q_m_wxyz=(math.nan, 0.0, 0.0, 0.0)),
+    dict(q_m_wxyz=(0.0, 0.0, 0.0, 0.0)),
+    dict(omega_m_frd_rad_s=(0.0, math.inf, 0.0)),
 ])
 def test_attitude_encoder_refuses_invalid(bad):
     assert codec.attitude_target(cmd(**bad), VEHICLE, PX4, 0) is None

@@ -8,11 +8,11 @@ import time
 import pytest
 from linkfakes import PX4_POSCTL, FakeVehicle
 
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.config import bundled_params
 from ude_offboard.link import Link, OffboardSession, SessionConfig, SessionState, mavlink
 from ude_offboard.link.profiles import PX4
 
-VEHICLE = VehicleParams()
+VEHICLE = bundled_params().vehicle
 
 
 class Companion:

@@ -15,7 +15,7 @@ from linkfakes import (
     Wire,
 )
 
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.config import bundled_params
 from ude_offboard.control.types import Command
 from ude_offboard.errors import ConfigError
 from ude_offboard.link.connection import mavlink
@@ -29,7 +29,7 @@ from ude_offboard.link.session import (
     SessionState,
 )
 
-VEHICLE = VehicleParams()
+VEHICLE = bundled_params().vehicle
 S = SessionState
 CMD_MODE = mavlink.MAV_CMD_DO_SET_MODE
 CMD_ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
@@ -355,7 +355,7 @@ def test_idle_command_keeps_heading_level_and_zero_thrust():
         sample = h.session.on_message(m, h.now_s) or sample
     c = h.session.idle_command(sample)
     assert c.valid and c.thrust_n == 0.0 and c.torque_frd_nm == (0.0, 0.0, 0.0)
-    w, x, y, z = c.q_ref_wxyz
+    w, x, y, z = c.q_m_wxyz
     assert x == 0.0 and y == 0.0 and math.atan2(2 * w * z, 1 - 2 * z * z) == \
         pytest.approx(math.atan2(math.sin(yaw), math.cos(yaw) * math.cos(0.0)), abs=0.2)
 
@@ -376,6 +376,19 @@ def test_stop_lands_and_stops_streaming():
     assert h.sent_of("HEARTBEAT")[-1][0] < h.now_s - 0.4  # no heartbeats once stopped
 
 
+def test_a_landing_that_never_disarms_is_not_confirmed():
+    """After LAND the session waits (bounded) for touchdown and disarm; a vehicle that stays
+    armed ends the stop "not confirmed", which the flight's verdict counts as a failure."""
+    v = FakeVehicle(land_duration_s=1e9)
+    h = make(vehicle=v, land_timeout_s=2.0)
+    activate(h)
+    h.deliver(h.session.stop(h.now_s))
+    h.run_until(lambda: h.session.state is S.STOPPED, 5.0)
+    assert h.session.state is S.STOPPED
+    assert not h.session.disarm_seen
+    assert "within 2 s" in (h.session.landing_unconfirmed or "")
+
+
 def test_stop_resends_land_until_heartbeat_shows_it():
     v = FakeVehicle()
     h = make(vehicle=v)
@@ -385,7 +398,9 @@ def test_stop_resends_land_until_heartbeat_shows_it():
     h.run_until(lambda: h.session.state is S.STOPPED, 5.0)
     assert h.session.state is S.STOPPED
     assert len(h.sent_of("COMMAND_LONG", CMD_LAND)) >= 2
-    assert "vehicle in AUTO.LAND" in [e.text for e in h.session.events if e.kind == "stop"]
+    assert "vehicle in AUTO.LAND: waiting for touchdown and disarm" in [
+        e.text for e in h.session.events if e.kind == "stop"]
+    assert h.session.disarm_seen and h.session.landing_unconfirmed is None
 
 
 def test_stop_without_land_and_stop_before_arming():

@@ -1,4 +1,4 @@
-"""A SIGKILLed writer loses at most ~1 s of its log (DESIGN.md §6); the rest is recovered."""
+"""A SIGKILLed writer loses at most ~1 s of its log (docs/design.md §6); the rest is recovered."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Foxglove poses and the ENU world -> NED transform (DESIGN.md §1, §6)."""
+"""Foxglove poses and the ENU world -> NED transform (docs/design.md §1, §6)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The reader recovers a log cut at any byte (DESIGN.md §6: a crash loses at most ~1 s)."""
+"""The reader recovers a log cut at any byte (docs/design.md §6: a crash loses at most ~1 s)."""
 
 from __future__ import annotations
 

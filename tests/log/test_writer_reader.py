@@ -1,4 +1,4 @@
-"""Write/read round trips of the MCAP flight log through real files (DESIGN.md §6)."""
+"""Write/read round trips of the MCAP flight log through real files (docs/design.md §6)."""
 
 from __future__ import annotations
 

@@ -9,13 +9,14 @@ import math
 import pytest
 
 from sim_vehicle import autopilot as ap
+from sim_vehicle import autopilot_params as app
 from sim_vehicle.autopilot import Autopilot
 from sim_vehicle.plant import Plant
 from sim_vehicle.scenario import InitialState, Scenario
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams
 
-V = VehicleParams()
+V = bundled_params().vehicle
 HOVER = V.hover_thrust_n / V.thrust_max_n
 DT = 0.005
 AIR = Scenario(initial=InitialState(pos_ned_m=(0.0, 0.0, -1.0), motors_at_hover=True))
@@ -92,7 +93,8 @@ def test_offboard_on_ground_accepted_but_arming_needs_the_signal():
 
 
 def test_offboard_in_air_needs_a_stream_of_one_second_above_2hz():
-    r = Rig(AIR)
+    # PX4's documented rule, now the option SIM_OF_STREAM_T > 0 (the default is v1.16's).
+    r = Rig(AIR, SIM_OF_STREAM_T=1.0)
     r.step(10)
     assert r.ap.set_mode(r.t, ap.MAIN_OFFBOARD, 0) == ap.TEMPORARILY_REJECTED
     r.stream(0.5)
@@ -103,7 +105,7 @@ def test_offboard_in_air_needs_a_stream_of_one_second_above_2hz():
 
 
 def test_offboard_in_air_slow_stream_refused():
-    r = Rig(AIR)
+    r = Rig(AIR, SIM_OF_STREAM_T=1.0)
     for _ in range(4):  # 1 Hz for 3 s: the signal is present but the stream is < 2 Hz
         r.hover_sp()
         r.step(200)
@@ -117,6 +119,22 @@ def test_offboard_in_air_v116_rule_by_param():
     r.step(4)
     r.hover_sp()
     assert r.ap.set_mode(r.t, ap.MAIN_OFFBOARD, 0) == ap.ACCEPTED
+
+
+def test_offboard_in_air_default_is_v116_one_setpoint_within_the_loss_time():
+    """MAVSDK's set_attitude() then start(): one setpoint, at once, is enough on v1.16; so
+    is one 0.9 s old (within COM_OF_LOSS_T); none, or one older than it, is not."""
+    r = Rig(AIR)
+    assert r.ap.params["SIM_OF_STREAM_T"] == 0.0
+    r.step(4)
+    assert r.ap.set_mode(r.t, ap.MAIN_OFFBOARD, 0) == ap.TEMPORARILY_REJECTED
+    r.hover_sp()
+    r.step(round(0.9 / DT))
+    assert r.ap.set_mode(r.t, ap.MAIN_OFFBOARD, 0) == ap.ACCEPTED
+    r2 = Rig(AIR, COM_OBL_RC_ACT=5)
+    r2.hover_sp()
+    r2.step(round(1.1 / DT))
+    assert r2.ap.set_mode(r2.t, ap.MAIN_OFFBOARD, 0) == ap.TEMPORARILY_REJECTED
 
 
 def _offboard_in_air(**params) -> Rig:
@@ -271,9 +289,9 @@ def test_params_set_validate_and_encode():
     assert not a.set_param("COM_OBL_RC_ACT", 3)  # Return: not implemented, refused
     assert not a.set_param("NO_SUCH", 1.0)
     assert a.set_param("COM_OBL_RC_ACT", 7)
-    wire = ap.param_to_wire(ap.PARAM_INT32, 7)
-    assert ap.param_from_wire(ap.PARAM_INT32, wire) == 7.0
-    assert ap.param_from_wire(ap.PARAM_INT32, 5.0) == 5.0  # plain float from naive clients
+    wire = app.param_to_wire(app.PARAM_INT32, 7)
+    assert app.param_from_wire(app.PARAM_INT32, wire) == 7.0
+    assert app.param_from_wire(app.PARAM_INT32, 5.0) == 5.0  # plain float from naive clients
     with pytest.raises(ValueError):
         Autopilot(V, {"COM_OBL_RC_ACT": 2})
 

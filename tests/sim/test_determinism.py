@@ -6,9 +6,9 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.config import bundled_params
 
-V = VehicleParams()
+V = bundled_params().vehicle
 HOVER = V.hover_thrust_n / V.thrust_max_n
 WIND = "configs/scenarios/case2_wind.toml"
 TICKS = 700

@@ -20,11 +20,11 @@ from sim_vehicle.disturbances import (
 from sim_vehicle.dynamics import Inputs, angular_acceleration
 from sim_vehicle.plant import Plant
 from sim_vehicle.scenario import InitialState, Scenario
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.config import bundled_params
 from ude_offboard.control.vec import norm
 from ude_offboard.errors import ConfigError
 
-V = VehicleParams()
+V = bundled_params().vehicle
 AIR = InitialState(pos_ned_m=(0.0, 0.0, -1.0), motors_at_hover=True)
 
 

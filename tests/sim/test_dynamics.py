@@ -18,11 +18,11 @@ from sim_vehicle.dynamics import (
     matvec,
     rk4_step,
 )
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.vec import cross, dot, norm, sub
 
-V = VehicleParams()
+V = bundled_params().vehicle
 P = RigidBodyParams(V.mass_kg, V.inertia_kg_m2, V.gravity_m_s2)
 # A full inertia with products (as a side payload gives), symmetric positive definite.
 J_FULL = ((6.0e-5, 2.0e-6, -1.5e-6), (2.0e-6, 7.5e-5, 1.0e-6), (-1.5e-6, 1.0e-6, 1.1e-4))

@@ -11,10 +11,11 @@ import struct
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sim_vehicle.endpoint import SimVehicle, parse_connect
-from ude_offboard.control.params import VehicleParams
+from sim_vehicle.endpoint import SimVehicle
+from sim_vehicle.transport import parse_connect
+from ude_offboard.config import bundled_params
 
-V = VehicleParams()
+V = bundled_params().vehicle
 HOVER = V.hover_thrust_n / V.thrust_max_n
 AIR = "configs/scenarios/hover_air.toml"
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED = 0, 1, 2, 3

@@ -16,9 +16,9 @@ from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import Attitude, Offboard  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, Telemetry  # noqa: E402
 
-from ude_offboard.control.params import VehicleParams  # noqa: E402
+from ude_offboard.config import bundled_params  # noqa: E402
 
-VEHICLE = VehicleParams()
+VEHICLE = bundled_params().vehicle
 HOVER_NORM = VEHICLE.hover_thrust_n / VEHICLE.thrust_max_n
 
 
@@ -69,8 +69,9 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
         assert _poll(lambda: tel.flight_mode() == FlightMode.HOLD
                      and sim.snapshot().pos_ned_m[2] < -0.8, 15.0), sim.status_line()
 
+        # MAVSDK's canonical pattern, measured on PX4 v1.16: one setpoint, then start() at
+        # once; the offboard signal is enough in the air (docs/px4-compat.md §6).
         off.set_attitude(Attitude(0.0, 0.0, 0.0, HOVER_NORM))
-        time.sleep(1.2)  # the setpoint stream must run > 1 s before OFFBOARD in the air
         off.start()
         assert _poll(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 3.0)
         t_end = time.monotonic() + 3.0

@@ -11,11 +11,11 @@ from sim_vehicle.disturbances import WindParams
 from sim_vehicle.plant import Plant
 from sim_vehicle.scenario import InitialState, Scenario, load_scenario
 from sim_vehicle.sensors import SensorParams
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.vec import norm
 
-V = VehicleParams()
+V = bundled_params().vehicle
 SCENARIOS = Path(__file__).resolve().parents[2] / "configs" / "scenarios"
 AIR = InitialState(pos_ned_m=(0.0, 0.0, -1.0), motors_at_hover=True)
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from sim_vehicle.scenario import Scenario, load_scenario, scenario_from_dict
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams
 from ude_offboard.errors import ConfigError
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "configs" / "scenarios"
@@ -55,7 +55,7 @@ def test_default_is_on_the_ground_level() -> None:
 
 def test_vehicle_overrides() -> None:
     s = scenario_from_dict({"vehicle": {"mass_kg": 0.07, "inertia_kg_m2": [6e-5, 7e-5, 1e-4]}})
-    v = s.vehicle_params(VehicleParams())
+    v = s.vehicle_params(bundled_params().vehicle)
     assert v.mass_kg == 0.07 and v.inertia_kg_m2 == (6e-5, 7e-5, 1e-4)
 
 

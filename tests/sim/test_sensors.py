@@ -11,12 +11,12 @@ from sim_vehicle.disturbances import WindParams
 from sim_vehicle.plant import Plant
 from sim_vehicle.scenario import InitialState, Scenario
 from sim_vehicle.sensors import SensorParams, Sensors, specific_force_frd
+from ude_offboard.config import bundled_params
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.vec import norm
 from ude_offboard.errors import ConfigError
 
-V = VehicleParams()
+V = bundled_params().vehicle
 G = V.gravity_m_s2
 NO_DRAG = WindParams(drag_linear_n_s_m=0.0, drag_quadratic_n_s2_m2=0.0)
 

@@ -9,9 +9,9 @@ import random
 import pytest
 
 from sim_vehicle.vehicle import Mixer, Motors
-from ude_offboard.control.params import VehicleParams
+from ude_offboard.config import bundled_params
 
-V = VehicleParams()
+V = bundled_params().vehicle
 MIX = Mixer(V)
 A = V.arm_length_m * math.sqrt(0.5)
 

@@ -8,7 +8,11 @@ Attitude-only mode (Reference.attitude_wxyz set, for the recovery stages of Sect
 the position law and (13) are bypassed; q_r is the given attitude and F the given thrust
 (m g when thrust_n is None), clamped to the thrust limits.
 
-Robustness of `update` (it never raises on data):
+The two laws are chosen once, in __init__: in hybrid mode no UDE law is built (the UDE
+attributes are None) and in UDE mode no hybrid one.
+
+Robustness of `update` (it never raises on data; a wrong type is a programming error and
+raises as usual):
 - a non-finite measurement or reference, a zero quaternion, or dt_s <= 0 / non-finite gives
   Command(valid=False) holding the last valid command's values; no internal state changes;
 - dt_s > MAX_DT_S (a telemetry gap) is clamped to MAX_DT_S for the integrators and the step
@@ -16,17 +20,20 @@ Robustness of `update` (it never raises on data):
 - finite inputs so large that the command overflows also give valid=False, and reset the
   controller (its integrators would stay non-finite).
 Torques are saturated per axis to vehicle.torque_max_nm ("torque_x|y|z" in Command.saturated),
-the force by the tilt and thrust limits ("tilt", "thrust").
+the force by the tilt and thrust limits ("tilt", "thrust"). A command whose omega_m exceeds
+vehicle.rate_max_rad_s, or whose thrust leaves 0..vehicle.thrust_max_n, is invalid.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.attitude_ude import AttitudeUde
-from ude_offboard.control.params import ControllerParams
+from ude_offboard.control.hybrid import HybridAttitude, HybridPosition
+from ude_offboard.control.params import Controller, ControllerParams
 from ude_offboard.control.position_ude import PositionUde
 from ude_offboard.control.quaternion import IDENTITY, Quat
 from ude_offboard.control.reference_model import ReferenceModel
@@ -37,12 +44,18 @@ from ude_offboard.control.vec import ZERO3, Vec3
 MAX_DT_S = 0.1  # longer steps are integrated as this long
 
 
+class CascadeMode(StrEnum):
+    NONE = "none"  # before the first step
+    POSITION = "position"  # the position law drives q_r through (13)
+    ATTITUDE = "attitude"  # attitude-only flight: q_r and F given (Reference.attitude_wxyz)
+
+
 @dataclass(frozen=True, slots=True)
 class CascadeState:
     """Snapshot of the controller internals after a step (for the log; no stage info)."""
 
     controller: str = "ude"
-    mode: str = "none"  # "position" | "attitude" (attitude-only); "none" before the first step
+    mode: str = CascadeMode.NONE
     valid: bool = False
     reason: str = "not started"  # why the last step was invalid, "" when valid
     axis_modes: tuple[str, str, str] = ("off", "off", "off")
@@ -83,26 +96,31 @@ class Cascade:
         self._hover = v.hover_thrust_n
         self._tan_tilt = math.tan(math.radians(params.position.tilt_max_deg))
         self.reference_model = ReferenceModel(params.reference_model)
-        self.position_ude = PositionUde(params.position, v)
-        self.attitude_ude = AttitudeUde(params.attitude, v)
-        self.hybrid_position = None
-        self.hybrid_attitude = None
-        if params.controller == "hybrid":
-            from ude_offboard.control.hybrid import HybridAttitude, HybridPosition
-
+        self.position_ude: PositionUde | None = None
+        self.attitude_ude: AttitudeUde | None = None
+        self.hybrid_position: HybridPosition | None = None
+        self.hybrid_attitude: HybridAttitude | None = None
+        if params.controller == Controller.HYBRID:
+            assert params.hybrid is not None  # ControllerParams checks it
             self.hybrid_position = HybridPosition(params.hybrid, v)
             self.hybrid_attitude = HybridAttitude(params.hybrid, v)
+            self._position_law = self._hybrid_position_law
+            self._attitude_law = self._hybrid_attitude_law
+            self._laws: tuple = (self.reference_model, self.hybrid_position,
+                                 self.hybrid_attitude)
+        else:
+            self.position_ude = PositionUde(params.position, v)
+            self.attitude_ude = AttitudeUde(params.attitude, v)
+            self._position_law = self._ude_position_law
+            self._attitude_law = self._ude_attitude_law
+            self._laws = (self.reference_model, self.position_ude, self.attitude_ude)
         self.reset()
 
     def reset(self) -> None:
-        self.reference_model.reset()
-        self.position_ude.reset()
-        self.attitude_ude.reset()
-        for part in (self.hybrid_position, self.hybrid_attitude):
-            if part is not None:
-                part.reset()
+        for law in self._laws:
+            law.reset()
         self._last = Command()
-        self._mode = "none"  # "position" | "attitude" once stepped
+        self._mode = CascadeMode.NONE
         self._reason = "not started"
         self._valid = False
         self._axis_modes: tuple[str, str, str] = ("off", "off", "off")
@@ -118,23 +136,52 @@ class Cascade:
         self._valid = False
         self._reason = reason
         last = self._last
-        return Command(last.thrust_n, last.torque_frd_nm, last.q_ref_wxyz,
-                       last.omega_ref_frd_rad_s, False, ("invalid",))
+        return Command(last.thrust_n, last.torque_frd_nm, last.q_m_wxyz,
+                       last.omega_m_frd_rad_s, False, ("invalid",))
+
+    # -- the two laws, as chosen in __init__ ------------------------------------------
+    def _ude_position_law(self, dt: float, meas: Measurement, ref: Reference
+                          ) -> tuple[Vec3, bool, bool]:
+        pu = self.position_ude
+        f_xi = pu.update(dt, meas, ref)
+        return f_xi, pu.tilt_limited, pu.thrust_limited
+
+    def _hybrid_position_law(self, dt: float, meas: Measurement, ref: Reference
+                             ) -> tuple[Vec3, bool, bool]:
+        pos = self.params.position
+        f_raw = self.hybrid_position.update(dt, meas, ref)
+        return limit_force(f_raw, pos.thrust_min_n, pos.thrust_max_n, self._tan_tilt)
+
+    def _ude_attitude_law(self, dt: float, q: Quat, omega: Vec3, q_m: Quat, omega_m: Vec3,
+                          domega_m: Vec3) -> tuple[Vec3, tuple[bool, bool, bool], Quat]:
+        au = self.attitude_ude
+        tau = au.update(dt, q, omega, q_m, omega_m, domega_m)
+        return tau, au.saturated, au.q_e
+
+    def _hybrid_attitude_law(self, dt: float, q: Quat, omega: Vec3, q_m: Quat, omega_m: Vec3,
+                             domega_m: Vec3) -> tuple[Vec3, tuple[bool, bool, bool], Quat]:
+        tau_raw = self.hybrid_attitude.update(dt, q, omega, q_m, omega_m, domega_m)
+        tau_max = self.params.vehicle.torque_max_nm
+        tau = tuple(max(-tau_max[i], min(tau_max[i], tau_raw[i])) for i in range(3))
+        sat = tuple(tau[i] != tau_raw[i] for i in range(3))
+        return tau, sat, qm.multiply(qm.conjugate(q_m), q)  # type: ignore[return-value]
+
+    def _reset_attitude_law(self) -> None:
+        (self.hybrid_attitude or self.attitude_ude).reset()
 
     def update(self, dt_s: float, meas: Measurement, ref: Reference) -> Command:
-        try:
-            return self._update(dt_s, meas, ref)
-        except (ArithmeticError, ValueError, TypeError, AttributeError) as e:
-            # Defensive: data that slipped past the checks (e.g. not a Measurement at all).
-            return self._invalid(f"rejected input: {type(e).__name__}: {e}")
-
-    def _update(self, dt_s: float, meas: Measurement, ref: Reference) -> Command:
         try:
             dt = float(dt_s)
         except (TypeError, ValueError):
             return self._invalid("dt_s is not a number")
         if not math.isfinite(dt) or dt <= 0.0:
             return self._invalid(f"dt_s = {dt!r} (expected > 0)")
+        # Inputs of the wrong type are refused by name here; an exception from inside the
+        # laws is a bug and propagates.
+        if not isinstance(meas, Measurement):
+            return self._invalid(f"measurement is a {type(meas).__name__}, not a Measurement")
+        if not isinstance(ref, Reference):
+            return self._invalid(f"reference is a {type(ref).__name__}, not a Reference")
         if not meas.is_finite():
             return self._invalid("non-finite measurement")
         if not ref.is_finite():
@@ -153,14 +200,12 @@ class Cascade:
         if ref.attitude_wxyz is not None:
             if qm.qnorm(ref.attitude_wxyz) < 1e-6:
                 return self._invalid("zero reference quaternion")
-            if self._mode != "attitude":
+            if self._mode != CascadeMode.ATTITUDE:
                 # Entering attitude-only flight (recovery stage 2): the reference model
                 # restarts at the measured attitude and rate, the attitude law afresh.
                 self.reference_model.reset()
-                self.attitude_ude.reset()
-                if self.hybrid_attitude is not None:
-                    self.hybrid_attitude.reset()
-                self._mode = "attitude"
+                self._reset_attitude_law()
+                self._mode = CascadeMode.ATTITUDE
             q_r = qm.normalize(ref.attitude_wxyz)
             thrust = self._hover if ref.thrust_n is None else ref.thrust_n
             if thrust < pos.thrust_min_n:
@@ -168,39 +213,34 @@ class Cascade:
             elif thrust > pos.thrust_max_n:
                 thrust, thrust_lim = pos.thrust_max_n, True
             f_xi = qm.rotate(q, (0.0, 0.0, thrust))  # what this thrust amounts to, as F_xi
-            self.position_ude.disable(f_xi)
+            if self.position_ude is not None:
+                self.position_ude.disable(f_xi)
             self._axis_modes = ("off", "off", "off")
         else:
-            self._mode = "position"
+            self._mode = CascadeMode.POSITION
             self._axis_modes = ref.axis_modes
-            if self.hybrid_position is not None:
-                f_raw = self.hybrid_position.update(dt, meas, ref)
-                f_xi, tilt_lim, thrust_lim = limit_force(
-                    f_raw, pos.thrust_min_n, pos.thrust_max_n, self._tan_tilt)
-            else:
-                f_xi = self.position_ude.update(dt, meas, ref)
-                tilt_lim = self.position_ude.tilt_limited
-                thrust_lim = self.position_ude.thrust_limited
+            f_xi, tilt_lim, thrust_lim = self._position_law(dt, meas, ref)
             thrust, q_r = attitude_from_force(f_xi, ref.yaw_rad)
         q_m, omega_m, domega_m = self.reference_model.update(
-            dt, q_r, q, omega, attitude_only=self._mode == "attitude")
-        if self.hybrid_attitude is not None:
-            tau_raw = self.hybrid_attitude.update(dt, q, omega, q_m, omega_m, domega_m)
-            tau_max = p.vehicle.torque_max_nm
-            tau = tuple(max(-tau_max[i], min(tau_max[i], tau_raw[i])) for i in range(3))
-            sat = tuple(tau[i] != tau_raw[i] for i in range(3))
-            self._q_e = qm.multiply(qm.conjugate(q_m), q)
-        else:
-            tau = self.attitude_ude.update(dt, q, omega, q_m, omega_m, domega_m)
-            sat = self.attitude_ude.saturated
-            self._q_e = self.attitude_ude.q_e
+            dt, q_r, q, omega, attitude_only=self._mode == CascadeMode.ATTITUDE)
+        tau, sat, self._q_e = self._attitude_law(dt, q, omega, q_m, omega_m, domega_m)
         if not (math.isfinite(thrust) and math.isfinite(tau[0]) and math.isfinite(tau[1])
-                and math.isfinite(tau[2])):
+                and math.isfinite(tau[2]) and all(math.isfinite(w) for w in omega_m)):
             # Finite but absurd inputs overflowed the integrators: start afresh next step.
             last = self._last
             self.reset()
             self._last = last
             return self._invalid("non-finite command")
+        # Physical limits, before anything leaves the core: a command the vehicle cannot
+        # follow (or float32 cannot carry) is invalid, never clipped into a plausible one.
+        rate_max = p.vehicle.rate_max_rad_s
+        if any(abs(omega_m[i]) > rate_max[i] for i in range(3)):
+            return self._invalid(f"omega_m {tuple(round(w, 2) for w in omega_m)} rad/s beyond "
+                                 f"vehicle.rate_max_rad_s {rate_max}")
+        # (a relative 1e-9 over the limit is the rounding of |F_xi| when the preset's thrust
+        # limit is the vehicle's own, not a command beyond it)
+        if not 0.0 <= thrust <= p.vehicle.thrust_max_n * (1.0 + 1e-9):
+            return self._invalid(f"thrust {thrust:g} N outside 0..{p.vehicle.thrust_max_n:g} N")
         flags: list[str] = []
         if tilt_lim:
             flags.append("tilt")
@@ -221,13 +261,14 @@ class Cascade:
 
     @property
     def state(self) -> CascadeState:
-        pu, au, rm = self.position_ude, self.attitude_ude, self.reference_model
+        rm = self.reference_model
         hp, ha = self.hybrid_position, self.hybrid_attitude
-        if hp is not None:
+        if hp is not None and ha is not None:
             pos_err, vel_err = hp.xi_e, hp.v_e
             d_xi, d_q = ZERO3, ZERO3
             h, jumps, energy = float(ha.h), int(ha.jumps), float(ha.energy)
         else:
+            pu, au = self.position_ude, self.attitude_ude
             pos_err, vel_err, d_xi, d_q = pu.pos_err, pu.vel_err, pu.d_xi_hat, au.d_q_hat
             h, jumps, energy = 0.0, 0, 0.0
         return CascadeState(

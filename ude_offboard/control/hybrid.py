@@ -62,8 +62,8 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
    k1 k2/m = 11 1/s^2 of stiffness, a horizontal damping ratio of 0.024 before the attitude
    lag: no usable loop (the linearized loop has poles at +0.73 +/- 2.9j), and lambda2 = 10 N
    is 8x the Mambo's total thrust, so the outer saturation never acts.
-   The dataclass defaults stay the paper's values (the `paper` preset). `TUNED_MAMBO` (the
-   `default` preset) is tuned as the paper says it tuned [1] ("to achieve the best possible
+   The `paper` preset of configs/mambo.toml holds the printed values; its `default` preset is
+   tuned as the paper says it tuned [1] ("to achieve the best possible
    performance"), to the UDE default's target of >= 40 deg phase margin on every axis
    (ude_offboard.control.analysis, 10 ms motor lag and the 200 Hz hold):
    - position, per unit mass: PD of 2 zeta omega_n = 8 1/s and omega_n^2 = 25 1/s^2
@@ -80,64 +80,13 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams, check_positive, check_vec3
+from ude_offboard.control.params import HybridParams, VehicleParams
 from ude_offboard.control.quaternion import Quat
 from ude_offboard.control.types import Measurement, Reference
 from ude_offboard.control.vec import ZERO3, Vec3, cross
-from ude_offboard.errors import ConfigError
 
-__all__ = ["TUNED_MAMBO", "HybridAttitude", "HybridParams", "HybridPosition", "saturate"]
-
-
-@dataclass(frozen=True)
-class HybridParams:
-    """The `[presets.<name>.hybrid]` table. Defaults: the paper's Case III values."""
-
-    k1: Vec3 = (70.0, 70.0, 10.0)  # 1/s: position error -> velocity demand
-    k2: Vec3 = (0.01, 0.01, 0.3)  # N s/m: velocity error -> force
-    lambda1: Vec3 = (10.0, 10.0, 10.0)  # m/s: saturation level of the position term
-    lambda2: Vec3 = (10.0, 10.0, 10.0)  # N: saturation level of the feedback force
-    delta: float = 0.15  # hysteresis half-width on h q_e0, in (0, 1)
-    j_u: Vec3 = (0.01, 0.01, 0.02)  # J^U weights of the jump-set energy
-    kp: Vec3 = (0.03, 0.03, 0.01)  # N m per unit q_ev
-    kd: Vec3 = (0.06, 0.06, 0.02)  # s: rate gain is kp kd, N m s/rad
-    energy_gate: bool = True  # use the printed energy condition in the jump set
-    jump_energy_max: float = 0.018  # the printed "2 kd delta" as a scalar (item 6)
-
-    def __post_init__(self) -> None:
-        p = "hybrid."
-        for key in ("k1", "k2", "lambda1", "lambda2", "j_u", "kp", "kd"):
-            object.__setattr__(self, key, check_vec3(p + key, getattr(self, key)))
-        object.__setattr__(self, "jump_energy_max",
-                           check_positive(p + "jump_energy_max", self.jump_energy_max))
-        d = check_positive(p + "delta", self.delta)
-        if not d < 1.0:
-            raise ConfigError(p + "delta", "a number in (0, 1)", self.delta)
-        object.__setattr__(self, "delta", d)
-        if not isinstance(self.energy_gate, bool):
-            raise ConfigError(p + "energy_gate", "true or false", self.energy_gate)
-
-    def as_dict(self) -> dict[str, object]:
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
-                for f in fields(self)}
-
-
-# A gain set that flies the Mambo (module docstring, item 7): the `default` preset.
-TUNED_MAMBO: dict[str, object] = {
-    "k1": [3.125, 3.125, 3.0],
-    "k2": [0.504, 0.504, 0.756],
-    "lambda1": [0.5, 0.5, 0.5],
-    "lambda2": [0.4, 0.4, 0.5],
-    "delta": 0.15,
-    "j_u": [0.01, 0.01, 0.02],
-    "kp": [0.03, 0.03, 0.01],
-    "kd": [0.07, 0.08, 0.1],
-    "energy_gate": True,
-    "jump_energy_max": 0.018,
-}
+__all__ = ["HybridAttitude", "HybridParams", "HybridPosition", "saturate"]
 
 
 def saturate(x: float) -> float:
@@ -257,8 +206,3 @@ class HybridAttitude:
         self.omega_tilde = wt
         self.energy = energy
         return tau
-
-    def snapshot(self) -> dict[str, object]:
-        """JSON-able internals for logging."""
-        return {"h": self.h, "jumps": self.jumps, "q_e": list(self.q_e),
-                "omega_tilde": list(self.omega_tilde), "energy": self.energy}

@@ -29,8 +29,9 @@ acceleration consistently:
     * malformed input raises ConfigError naming the line; times must be strictly
       increasing.
 
-The Mission protocol is `reference(t_s, meas) -> Reference`, `stage` (int), `stage_name`
-(str), `done` (bool). The toss-recovery state machine (toss_recovery.py) is also a Mission.
+Each is a `control.types.Mission`: `reference(t_s, meas) -> Reference`, `stage` (int),
+`stage_name` (str), `done` (bool), `motors_enabled` (bool). The toss-recovery state machine
+(toss_recovery.py) is also a Mission.
 """
 
 from __future__ import annotations
@@ -38,46 +39,20 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections.abc import Sequence
-from typing import Protocol, runtime_checkable
 
-from ude_offboard.control.params import check_nonnegative, check_positive
-from ude_offboard.control.types import Measurement, Reference
-from ude_offboard.control.vec import ZERO3, Vec3, is_finite, vec3
+from ude_offboard.control.params import (
+    check_finite,
+    check_nonnegative,
+    check_point,
+    check_positive,
+)
+from ude_offboard.control.types import Measurement, Mission, Reference, StagedMission
+from ude_offboard.control.vec import ZERO3, Vec3
 from ude_offboard.errors import ConfigError
 
 __all__ = ["CsvTrajectory", "Hover", "Lissajous", "Mission"]
 
-
-@runtime_checkable
-class Mission(Protocol):
-    """What the runner asks of a mission once per control step."""
-
-    @property
-    def stage(self) -> int: ...
-
-    @property
-    def stage_name(self) -> str: ...
-
-    @property
-    def done(self) -> bool: ...
-
-    def reference(self, t_s: float, meas: Measurement) -> Reference: ...
-
-
-def _check_finite_vec(key: str, value: object) -> Vec3:
-    try:
-        v = vec3(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ConfigError(key, "a list of 3 numbers", value) from None
-    if not is_finite(v):
-        raise ConfigError(key, "3 finite numbers", value)
-    return v
-
-
-def _check_finite(key: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(key, "a finite number", value)
-    return float(value)
+MAX_CSV_ROWS = 20_000  # rows of a trajectory file; a flight of minutes needs far fewer
 
 
 def _check_duration(key: str, value: float | None) -> float | None:
@@ -89,26 +64,18 @@ def _wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-class Hover:
+class Hover(StagedMission):
     """Hold a point (NED, m) and heading (rad). Done after `duration_s` if given."""
+
+    STAGE_NAMES = ("hover",)
 
     def __init__(self, pos_ned_m: Sequence[float] = (0.0, 0.0, -1.0), yaw_rad: float = 0.0,
                  duration_s: float | None = None) -> None:
-        self.pos_ned_m = _check_finite_vec("mission.hover.pos_ned_m", pos_ned_m)
-        self.yaw_rad = _check_finite("mission.hover.yaw_rad", yaw_rad)
+        self.pos_ned_m = check_point("mission.hover.pos_ned_m", pos_ned_m)
+        self.yaw_rad = check_finite("mission.hover.yaw_rad", yaw_rad)
         self.duration_s = _check_duration("mission.hover.duration_s", duration_s)
         self._ref = Reference(pos_ned_m=self.pos_ned_m, yaw_rad=self.yaw_rad)
-        self._done = False
-
-    stage = 0
-    stage_name = "hover"
-
-    @property
-    def done(self) -> bool:
-        return self._done
-
-    def reset(self) -> None:
-        self._done = False
+        self.reset()
 
     def reference(self, t_s: float, meas: Measurement | None = None) -> Reference:
         if self.duration_s is not None and t_s >= self.duration_s:
@@ -116,13 +83,15 @@ class Hover:
         return self._ref
 
 
-class Lissajous:
+class Lissajous(StagedMission):
     """xi_r(t) = centre + [a1 sin(w1 tau), a2 sin(w2 tau), -altitude], tau = t - start.
 
     Defaults are the paper's Cases II/III curve: [sin(0.5 t), sin(0.25 t), -1] m. Stage 0
     ("hold start") before `start_time_s`: the curve's first point at rest; stage 1
     ("lissajous") after. Done after `duration_s` of tracking if given.
     """
+
+    STAGE_NAMES = ("hold start", "lissajous")
 
     def __init__(self, *, center_ne_m: Sequence[float] = (0.0, 0.0), altitude_m: float = 1.0,
                  amplitude_m: Sequence[float] = (1.0, 1.0),
@@ -132,34 +101,17 @@ class Lissajous:
         if len(center_ne_m) != 2 or len(amplitude_m) != 2 or len(omega_rad_s) != 2:
             raise ConfigError(p + "center_ne_m/amplitude_m/omega_rad_s", "2 numbers each",
                               (center_ne_m, amplitude_m, omega_rad_s))
-        self.center_ne_m = (_check_finite(p + "center_ne_m[0]", center_ne_m[0]),
-                            _check_finite(p + "center_ne_m[1]", center_ne_m[1]))
-        self.altitude_m = _check_finite(p + "altitude_m", altitude_m)
-        self.amplitude_m = (_check_finite(p + "amplitude_m[0]", amplitude_m[0]),
-                            _check_finite(p + "amplitude_m[1]", amplitude_m[1]))
-        self.omega_rad_s = (_check_finite(p + "omega_rad_s[0]", omega_rad_s[0]),
-                            _check_finite(p + "omega_rad_s[1]", omega_rad_s[1]))
+        self.center_ne_m = (check_finite(p + "center_ne_m[0]", center_ne_m[0]),
+                            check_finite(p + "center_ne_m[1]", center_ne_m[1]))
+        self.altitude_m = check_finite(p + "altitude_m", altitude_m)
+        self.amplitude_m = (check_finite(p + "amplitude_m[0]", amplitude_m[0]),
+                            check_finite(p + "amplitude_m[1]", amplitude_m[1]))
+        self.omega_rad_s = (check_finite(p + "omega_rad_s[0]", omega_rad_s[0]),
+                            check_finite(p + "omega_rad_s[1]", omega_rad_s[1]))
         self.start_time_s = check_nonnegative(p + "start_time_s", start_time_s)
-        self.yaw_rad = _check_finite(p + "yaw_rad", yaw_rad)
+        self.yaw_rad = check_finite(p + "yaw_rad", yaw_rad)
         self.duration_s = _check_duration(p + "duration_s", duration_s)
-        self._stage = 0
-        self._done = False
-
-    @property
-    def stage(self) -> int:
-        return self._stage
-
-    @property
-    def stage_name(self) -> str:
-        return "lissajous" if self._stage == 1 else "hold start"
-
-    @property
-    def done(self) -> bool:
-        return self._done
-
-    def reset(self) -> None:
-        self._stage = 0
-        self._done = False
+        self.reset()
 
     def evaluate(self, tau_s: float) -> tuple[Vec3, Vec3, Vec3]:
         """Position, velocity, acceleration (NED) at curve time tau (no hold)."""
@@ -184,8 +136,10 @@ class Lissajous:
         return Reference(pos_ned_m=pos, vel_ned_m_s=vel, acc_ned_m_s2=acc, yaw_rad=self.yaw_rad)
 
 
-class CsvTrajectory:
+class CsvTrajectory(StagedMission):
     """A C2 cubic spline through (t, x, y, z, yaw) rows; see the module docstring."""
+
+    STAGE_NAMES = ("hold start", "trajectory", "hold end")
 
     BC_TYPES = ("clamped", "natural")
 
@@ -223,10 +177,10 @@ class CsvTrajectory:
             tuple(tuple(float(spline.c[k, seg, col]) for k in range(4)) for col in range(4))
             for seg in range(len(t) - 1)
         ]
+        self._points: list[Vec3] = [(float(p[0]), float(p[1]), float(p[2])) for p in pts]
         self._first = (tuple(float(x) for x in pts[0]), float(data[0, 3]))
         self._last = (tuple(float(x) for x in pts[-1]), float(data[-1, 3]))
-        self._stage = 0
-        self._done = False
+        self.reset()
 
     @classmethod
     def from_text(cls, text: str, *, bc_type: str = "clamped", start_time_s: float = 0.0,
@@ -238,6 +192,7 @@ class CsvTrajectory:
         yaws: list[float] = []
         yaw_scale = 1.0
         header_seen = False
+        text = text.removeprefix("\ufeff")  # a byte-order mark is not part of the first row
         for lineno, raw in enumerate(text.splitlines(), start=1):
             line = raw.split("#", 1)[0].strip()
             if not line:
@@ -261,6 +216,9 @@ class CsvTrajectory:
             if times and values[0] <= times[-1]:
                 raise ConfigError(key, f"t > {times[-1]!r} (strictly increasing time)",
                                   values[0])
+            if len(times) >= MAX_CSV_ROWS:
+                raise ConfigError(source, f"at most {MAX_CSV_ROWS} data rows (resample the "
+                                  "trajectory)", f"more, at line {lineno}")
             times.append(values[0])
             points.append((values[1], values[2], values[3]))
             yaws.append(values[4] * yaw_scale)
@@ -269,28 +227,18 @@ class CsvTrajectory:
         return cls(times, points, yaws, bc_type=bc_type, start_time_s=start_time_s)
 
     @property
-    def t_first_s(self) -> float:
-        return self._breaks[0]
+    def knots_s(self) -> list[float]:
+        """The rows' times (trajectory time)."""
+        return list(self._breaks)
 
-    @property
-    def t_last_s(self) -> float:
-        return self._breaks[-1]
-
-    @property
-    def stage(self) -> int:
-        return self._stage
-
-    @property
-    def stage_name(self) -> str:
-        return ("hold start", "trajectory", "hold end")[self._stage]
-
-    @property
-    def done(self) -> bool:
-        return self._done
-
-    def reset(self) -> None:
-        self._stage = 0
-        self._done = False
+    def row_speeds_m_s(self) -> list[float]:
+        """Mean speed between consecutive rows."""
+        out = []
+        for i in range(len(self._breaks) - 1):
+            a, b = self._points[i], self._points[i + 1]
+            d = math.sqrt(sum((b[k] - a[k]) ** 2 for k in range(3)))
+            out.append(d / (self._breaks[i + 1] - self._breaks[i]))
+        return out
 
     def evaluate(self, tau_s: float) -> tuple[Vec3, Vec3, Vec3, float]:
         """Position, velocity, acceleration (NED) and unwrapped yaw at trajectory time tau,

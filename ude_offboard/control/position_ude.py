@@ -64,6 +64,7 @@ class PositionUde:
         self.thrust_limited = False
         self._est: list[float] = [0.0, 0.0, 0.0]  # d_xi_hat / m per axis (eq (11) filter)
         self._q_prev: tuple[float, float, float, float] | None = None
+        self._v_prev: Vec3 = ZERO3
         self._thrust_prev = 0.0
 
     def disable(self, f_xi_applied: Vec3 | None = None) -> None:

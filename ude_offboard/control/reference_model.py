@@ -8,16 +8,27 @@
 small-angle error theta_m - theta_r, so each axis behaves as theta_m'' + a_m2 theta_m' +
 a_m1 (theta_m - theta_r) = 0: a second-order filter a_m1 / (s^2 + a_m2 s + a_m1) of q_r.
 
-Integration (semi-implicit Euler on S^3): omega_m += dt * d(omega_m), then
-q_m <- q_m (x) exp_map(omega_m, dt) (renormalized), so q_m stays a unit quaternion. The
+Integration (semi-implicit Euler on S^3): omega_m += h * d(omega_m), then
+q_m <- q_m (x) exp_map(omega_m, h) (renormalized), so q_m stays a unit quaternion. The
 reported d(omega_m) is (14) evaluated at the new state, the feed-forward the attitude law of
 (31) needs. The state starts at the measured attitude and rate (Section V.C.1).
+
+Step size: a control step dt is split into n = ceil(dt / h_max) equal sub-steps h, with
+h_max = min(0.5 / max(a_m2), 0.5 / sqrt(max(a_m1))). One explicit step of this stiff model
+(a_m1 = 2025 1/s^2, a_m2 = 90 1/s) is stable and accurate only while a_m2 h and
+sqrt(a_m1) h are well below 1: at 20 ms (a_m2 h = 1.8) it diverged, to 1e11 rad/s within a
+second at 50 ms. With the bound each sub-step is inside the stable region with margin, for
+any dt (a 100 ms gap is 18 sub-steps); at the bundled presets' 200 Hz a step is one sub-step,
+the computation it always was. Fixed sub-steps rather than an exact solution because (14) is
+nonlinear on S^3; q_r is held over the step, as the control law holds it.
 
 Two gain sets (ReferenceModelParams): one while the position loop flies, one for attitude-only
 flight (recovery from large angles, where the reference must stay within the torque limits).
 """
 
 from __future__ import annotations
+
+import math
 
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.params import ReferenceModelParams
@@ -29,6 +40,8 @@ class ReferenceModel:
     def __init__(self, params: ReferenceModelParams) -> None:
         self.params = params
         self._a1, self._a2 = params.a_m1, params.a_m2
+        self._h_max = {False: _max_substep(params.a_m1, params.a_m2),
+                       True: _max_substep(params.a_m1_attitude_only, params.a_m2_attitude_only)}
         self.reset()
 
     def reset(self) -> None:
@@ -67,10 +80,18 @@ class ReferenceModel:
             self.initialize(q_meas if q_meas is not None else IDENTITY,
                             omega_meas if omega_meas is not None else ZERO3)
         else:
-            dw = self._domega(q_r, self.q_m, self.omega_m)
-            w = self.omega_m
-            w = (w[0] + dt_s * dw[0], w[1] + dt_s * dw[1], w[2] + dt_s * dw[2])
-            self.omega_m = w
-            self.q_m = qm.integrate(self.q_m, w, dt_s)
+            n = max(1, math.ceil(dt_s / self._h_max[attitude_only] - 1e-9))
+            h = dt_s / n
+            q_m, w = self.q_m, self.omega_m
+            for _ in range(n):
+                dw = self._domega(q_r, q_m, w)
+                w = (w[0] + h * dw[0], w[1] + h * dw[1], w[2] + h * dw[2])
+                q_m = qm.integrate(q_m, w, h)
+            self.q_m, self.omega_m = q_m, w
         self.domega_m = self._domega(q_r, self.q_m, self.omega_m)
         return self.q_m, self.omega_m, self.domega_m
+
+
+def _max_substep(a_m1: Vec3, a_m2: Vec3) -> float:
+    """The longest explicit step of (14) kept (module docstring): a_m2 h, sqrt(a_m1) h <= 0.5."""
+    return min(0.5 / max(a_m2), 0.5 / math.sqrt(max(a_m1)))

@@ -15,18 +15,14 @@ The mission clock lags the plan clock by a constant ramp_s / 2 after the ramp. S
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Protocol
 
-from ude_offboard.control.types import Measurement, Reference
+from ude_offboard.control.types import Measurement, Mission, Reference
 from ude_offboard.control.vec import Vec3
 
-
-class Mission(Protocol):
-    stage: int
-    stage_name: str
-    done: bool
-
-    def reference(self, t_s: float, meas: Measurement) -> Reference: ...
+# The plan's own stages before the mission runs at full rate; reports leave them out of the
+# tracking window.
+TAKEOFF, SETTLE, RAMP = "takeoff", "settle", "ramp"
+PREPARATION_STAGES = (TAKEOFF, SETTLE, RAMP)
 
 
 def min_jerk(s: float) -> tuple[float, float, float]:
@@ -66,9 +62,24 @@ class FlightPlan:
     settle_s: float = 2.0
     ramp_s: float = 4.0
     stage: int = 0
-    stage_name: str = "takeoff"
+    stage_name: str = TAKEOFF
     done: bool = False
+    motors_enabled: bool = True
+    # Where the mission's (0, 0, 0) is, NED: the local origin, or the take-off point
+    # (`fly --origin takeoff`, set when the flight starts: flight/spec.py start_mission).
+    origin_ned_m: Vec3 = (0.0, 0.0, 0.0)
     _start: Vec3 | None = None
+
+    def _placed(self, ref: Reference) -> Reference:
+        o = self.origin_ned_m
+        if o == (0.0, 0.0, 0.0):
+            return ref
+        p = ref.pos_ned_m
+        return replace(ref, pos_ned_m=(p[0] + o[0], p[1] + o[1], p[2] + o[2]))
+
+    def reset(self) -> None:
+        self.mission.reset()
+        self.stage, self.stage_name, self.done, self._start = 0, TAKEOFF, False, None
 
     @property
     def mission_start_s(self) -> float:
@@ -80,12 +91,12 @@ class FlightPlan:
             self._start = meas.pos_ned_m
         t_m = t_s - self.mission_start_s
         if t_m < 0.0:
-            first = self.mission.reference(0.0, meas)
+            first = self._placed(self.mission.reference(0.0, meas))
             s, ds, dds = min_jerk(t_s / self.takeoff_s) if self.takeoff_s > 0 else (1.0, 0.0, 0.0)
             k = 1.0 / self.takeoff_s if self.takeoff_s > 0 else 0.0
             a, b = self._start, first.pos_ned_m
             d = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
-            self.stage, self.stage_name = (0, "takeoff") if t_s < self.takeoff_s else (0, "settle")
+            self.stage, self.stage_name = (0, TAKEOFF) if t_s < self.takeoff_s else (0, SETTLE)
             return replace(
                 first,
                 pos_ned_m=(a[0] + s * d[0], a[1] + s * d[1], a[2] + s * d[2]),
@@ -96,9 +107,9 @@ class FlightPlan:
                 thrust_n=None,
             )
         tau, rate, drate = warp_time(t_m, self.ramp_s)
-        ref = self.mission.reference(tau, meas)
+        ref = self._placed(self.mission.reference(tau, meas))
         self.stage, self.done = self.mission.stage, self.mission.done
-        self.stage_name = "ramp" if t_m < self.ramp_s else self.mission.stage_name
+        self.stage_name = RAMP if t_m < self.ramp_s else self.mission.stage_name
         if rate == 1.0 and drate == 0.0:
             return ref
         v, a = ref.vel_ned_m_s, ref.acc_ned_m_s2

@@ -1,6 +1,6 @@
 """Toss recovery: the five-stage state machine of the paper's Case I (Section V.C.1).
 
-Stages, as written in the paper (thresholds are TossParams, defaults the paper's):
+Stages, as written in the paper (thresholds are TossParams; the bundled presets hold the paper's):
 
 1. launch detection: motors off. ||a||, the norm of the accelerometer (specific force,
    Measurement.accel_frd_m_s2) averaged over the last 20 ms (by time: every sample with
@@ -44,13 +44,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
 
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.params import VehicleParams, check_positive
-from ude_offboard.control.types import Measurement, Reference
+from ude_offboard.control.params import TossParams, VehicleParams, check_positive
+from ude_offboard.control.types import Measurement, Reference, StagedMission
 from ude_offboard.control.vec import ZERO3, is_finite
-from ude_offboard.errors import ConfigError
 
 __all__ = ["STAGE_NAMES", "TossParams", "TossRecovery"]
 
@@ -65,34 +63,15 @@ STAGE_NAMES = {
 LEVEL: qm.Quat = (1.0, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
-class TossParams:
-    """The `[toss]` table: the paper's Section V.C.1 thresholds (defaults as printed)."""
-
-    launch_accel_m_s2: float = 3.0  # stage 1 -> 2: averaged ||a|| below this
-    launch_window_s: float = 0.020  # averaging window for ||a||
-    level_angle_deg: float = 10.0  # stage 2 -> 3: |roll|, |pitch| below this
-    level_rate_rad_s: float = 1.0  # stage 2 -> 3: |omega_1|, |omega_2| below this
-    height_m: float = 1.0  # stages 3-5: xi_r3 = -height_m (NED)
-    vz_max_m_s: float = 0.5  # stage 3 -> 4: |v_3| below this
-    vxy_max_m_s: float = 0.2  # stage 4 -> 5: |v_1|, |v_2| at most this
-
-    def __post_init__(self) -> None:
-        for f in ("launch_accel_m_s2", "launch_window_s", "level_angle_deg", "level_rate_rad_s",
-                  "height_m", "vz_max_m_s", "vxy_max_m_s"):
-            object.__setattr__(self, f, check_positive("toss." + f, getattr(self, f)))
-        if not self.level_angle_deg < 90.0:
-            raise ConfigError("toss.level_angle_deg", "a number in (0, 90)",
-                              self.level_angle_deg)
-
-
-class TossRecovery:
+class TossRecovery(StagedMission):
     """Mission: `reference(t_s, meas)` advances the stage machine and returns its reference."""
 
-    def __init__(self, params: TossParams | None = None, vehicle: VehicleParams | None = None,
-                 *, hold_duration_s: float | None = None) -> None:
-        self.params = params if params is not None else TossParams()
-        self.vehicle = vehicle if vehicle is not None else VehicleParams()
+    STAGE_NAMES = STAGE_NAMES
+
+    def __init__(self, params: TossParams, vehicle: VehicleParams, *,
+                 hold_duration_s: float | None = None) -> None:
+        self.params = params
+        self.vehicle = vehicle
         self.hold_duration_s = (None if hold_duration_s is None
                                 else check_positive("mission.toss.hold_duration_s",
                                                     hold_duration_s))
@@ -109,18 +88,6 @@ class TossRecovery:
         self.hold_pos_ned_m = (0.0, 0.0, -self.params.height_m)
         self._last_pos = (0.0, 0.0, 0.0)  # last finite measured position
         self._done = False
-
-    @property
-    def stage(self) -> int:
-        return self._stage
-
-    @property
-    def stage_name(self) -> str:
-        return STAGE_NAMES[self._stage]
-
-    @property
-    def done(self) -> bool:
-        return self._done
 
     @property
     def motors_enabled(self) -> bool:

@@ -1,5 +1,5 @@
 """Value types crossing the control core's boundary: what it measures, what it is asked
-to track, and what it commands. Units and frames are in the field names (DESIGN.md §1).
+to track, and what it commands. Units and frames are in the field names (docs/design.md §1).
 
 Vectors are accepted as any length-3/4 sequence of floats and stored as float tuples.
 Construction never raises on non-finite values: the controllers flag them instead.
@@ -7,7 +7,9 @@ Construction never raises on non-finite values: the controllers flag them instea
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 from ude_offboard.control.quaternion import IDENTITY, Quat, quat
 from ude_offboard.control.vec import ZERO3, Vec3, is_finite, vec3
@@ -89,7 +91,7 @@ class Reference:
 class Command:
     """One control step's output.
 
-    q_ref_wxyz / omega_ref_frd_rad_s are the reference model's q_m / omega_m: what an
+    q_m_wxyz / omega_m_frd_rad_s are the reference model's q_m / omega_m: what an
     attitude loop should track (the `attitude` output path sends them). torque_frd_nm is the
     attitude law's torque (the `actuator` path sends it). `valid` is False when an input
     was non-finite or the step was rejected; the runner then owns the failsafe.
@@ -97,7 +99,56 @@ class Command:
 
     thrust_n: float = 0.0
     torque_frd_nm: Vec3 = ZERO3
-    q_ref_wxyz: Quat = IDENTITY
-    omega_ref_frd_rad_s: Vec3 = ZERO3
+    q_m_wxyz: Quat = IDENTITY
+    omega_m_frd_rad_s: Vec3 = ZERO3
     valid: bool = False
     saturated: tuple[str, ...] = field(default=())  # names of limits active this step
+
+
+@runtime_checkable
+class Mission(Protocol):
+    """What the loop asks of a mission once per control step (missions.py, sequence.py,
+    toss_recovery.py). While `motors_enabled` is False the loop commands zero thrust and keeps
+    the cascade reset (the toss before its launch)."""
+
+    @property
+    def stage(self) -> int: ...
+
+    @property
+    def stage_name(self) -> str: ...
+
+    @property
+    def done(self) -> bool: ...
+
+    @property
+    def motors_enabled(self) -> bool: ...
+
+    def reference(self, t_s: float, meas: Measurement) -> Reference: ...
+
+    def reset(self) -> None: ...
+
+
+class StagedMission:
+    """The state every mission that moves through named stages shares: the current stage
+    (an index into `STAGE_NAMES`) and whether it is done."""
+
+    STAGE_NAMES: Mapping[int, str] | Sequence[str] = ("",)
+    motors_enabled = True
+    _stage = 0
+    _done = False
+
+    @property
+    def stage(self) -> int:
+        return self._stage
+
+    @property
+    def stage_name(self) -> str:
+        return self.STAGE_NAMES[self._stage]
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    def reset(self) -> None:
+        self._stage = 0
+        self._done = False

@@ -1,5 +1,5 @@
 """MAVLink messages <-> the control core's types: the one place where units, frames and
-normalization change (DESIGN.md §1).
+normalization change (docs/design.md §1).
 
 Telemetry. Per control tick the vehicle sends HIGHRES_IMU, LOCAL_POSITION_NED and
 ATTITUDE_QUATERNION (last), stamped with one vehicle time. TelemetryAssembler keeps the latest
@@ -223,8 +223,8 @@ def attitude_target(cmd: Command, vehicle: VehicleParams, profile: VehicleProfil
 
     None (nothing to send) if `cmd.valid` is False or any field is non-finite.
     """
-    q = cmd.q_ref_wxyz
-    w = cmd.omega_ref_frd_rad_s
+    q = cmd.q_m_wxyz
+    w = cmd.omega_m_frd_rad_s
     if not (cmd.valid and _finite(cmd.thrust_n, *q, *w)):
         return None
     n = qnorm(q)
@@ -254,11 +254,11 @@ def actuator_target(cmd: Command, vehicle: VehicleParams, profile: VehicleProfil
 
 
 def decode_attitude_target(msg: Any, vehicle: VehicleParams) -> Command:
-    """SET_ATTITUDE_TARGET -> Command(thrust_n, q_ref_wxyz, omega_ref_frd_rad_s), SI units."""
+    """SET_ATTITUDE_TARGET -> Command(thrust_n, q_m_wxyz, omega_m_frd_rad_s), SI units."""
     return Command(
         thrust_n=msg.thrust * vehicle.thrust_max_n,
-        q_ref_wxyz=tuple(msg.q),
-        omega_ref_frd_rad_s=(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+        q_m_wxyz=tuple(msg.q),
+        omega_m_frd_rad_s=(msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
         valid=True)
 
 

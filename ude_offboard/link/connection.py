@@ -1,6 +1,6 @@
 """MAVLink connections: mavutil connection strings, validated, and a thin Link around
 `pymavlink.mavutil.mavlink_connection` that forces MAVLink 2, drains frames without blocking
-and shows every frame, both ways, to one hook (the flight log's raw topics, DESIGN.md §6).
+and shows every frame, both ways, to one hook (the flight log's raw topics, docs/design.md §6).
 
 Connection strings (the mavutil forms):
 
@@ -19,6 +19,7 @@ MAV_COMP_ID_ONBOARD_COMPUTER. PX4 and ArduPilot accept commands and setpoints fr
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import time
@@ -40,6 +41,7 @@ DEFAULT_SOURCE_SYSTEM = 1
 COMPANION_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER  # 191
 DEFAULT_BAUD = 57600
 _READ_SIZE = 4096
+_UDP_MAX = 65535  # one whole datagram
 
 FrameHook = Callable[[str, int, bytes, Any], None]
 """hook(direction "rx"|"tx", log_time_ns (UNIX ns), exact frame bytes, pymavlink message)."""
@@ -61,7 +63,7 @@ class ConnectionSpec:
 
 
 def _bad(url: str, why: str) -> LinkError:
-    return LinkError(f"connection string: expected {_EXAMPLES}; found {url!r} ({why})")
+    return LinkError(f"connection string: expected {_EXAMPLES}; found {url!r} ({why})", url=url)
 
 
 def _parse_baud(url: str, text: str) -> int:
@@ -123,6 +125,7 @@ class LinkCounters:
     rx_bad: int = 0      # BAD_DATA from the parser (CRC errors, garbage); never returned
     tx_frames: int = 0   # frames written
     tx_dropped: int = 0  # sends refused because a listening link has no peer yet
+    rx_foreign: int = 0  # datagrams from an address other than the locked peer; dropped
 
 
 class Link:
@@ -151,21 +154,25 @@ class Link:
         self.spec = parse_connection(url)
         self.url = url
         self.hook = hook
-        self._clock_ns = clock_ns
+        self.clock_ns = clock_ns  # the time the hook is given (the log's log_time)
         self._max_drain = max_drain
-        self._rx = self._bad = self._tx = self._dropped = 0
+        self._rx = self._bad = self._tx = self._dropped = self._foreign = 0
+        self.peer: tuple[str, int] | None = None  # the locked peer address (UDP), once set
+        self.signed = False
+        self._sources: dict[int, tuple[str, int]] = {}  # id(msg) -> its datagram's sender
         if self.spec.kind == "serial":
             try:
                 import serial  # noqa: F401
             except ImportError as exc:
-                raise LinkError(f"{url}: serial links need pyserial (pip install pyserial)") \
+                raise LinkError(f"{url}: serial links need pyserial (pip install pyserial)",
+                                url=url) \
                     from exc
         try:
             self._conn = mavutil.mavlink_connection(
                 self.spec.device, baud=self.spec.baud, source_system=source_system,
                 source_component=source_component, dialect=DIALECT, autoreconnect=False)
         except (OSError, ValueError) as exc:
-            raise LinkError(f"could not open {url!r}: {exc}") from exc
+            raise LinkError(f"could not open {url!r}: {exc}", url=url) from exc
         if self._conn.WIRE_PROTOCOL_VERSION != "2.0":
             self._conn.close()
             raise LinkError(f"{url}: expected MAVLink 2.0, found "
@@ -187,7 +194,19 @@ class Link:
 
     @property
     def counters(self) -> LinkCounters:
-        return LinkCounters(self._rx, self._bad, self._tx, self._dropped)
+        return LinkCounters(self._rx, self._bad, self._tx, self._dropped, self._foreign)
+
+    def source_address(self, msg: Any) -> tuple[str, int] | None:
+        """The sender of a message returned by the latest recv() (UDP links only)."""
+        return self._sources.get(id(msg))
+
+    def lock_peer(self, addr: tuple[str, int]) -> None:
+        """From now on take datagrams only from `addr` and send only to it (UDP links): a
+        third process on the network can neither feed the session nor receive setpoints."""
+        self.peer = (str(addr[0]), int(addr[1]))
+        if self.spec.kind == "udpin":
+            self._conn.clients = {self.peer}
+            self._conn.clients_last_alive = {self.peer: time.time()}
 
     @property
     def local_address(self) -> tuple[str, int] | None:
@@ -200,13 +219,45 @@ class Link:
 
     def setup_signing(self, secret_key: bytes, *, link_id: int = 0,
                       allow_unsigned: bool = False) -> None:
-        """MAVLink 2 signing: sign what we send and drop unsigned frames (unless allowed)."""
+        """MAVLink 2 signing: sign what we send; drop unsigned, wrongly signed and replayed
+        frames (pymavlink checks the signature and that each stream's timestamps rise),
+        except RADIO_STATUS, which radios inject unsigned (the MAVLink spec allows it)."""
         if not isinstance(secret_key, bytes) or len(secret_key) != 32:
             raise LinkError("signing key: expected 32 bytes, found "
                             f"{type(secret_key).__name__} of length {len(secret_key)}")
+
+        def unsigned_ok(_mav: Any, msg_id: int) -> bool:
+            return allow_unsigned or msg_id == mavlink.MAVLINK_MSG_ID_RADIO_STATUS
+
         self._conn.setup_signing(secret_key, sign_outgoing=True, link_id=link_id,
-                                 allow_unsigned_callback=(lambda _mav, _msgid: True)
-                                 if allow_unsigned else None)
+                                 allow_unsigned_callback=unsigned_ok)
+        mav = self._conn.mav
+        check = mav.check_signature
+
+        def check_keeping_streams(msgbuf: bytearray, src_system: int, src_component: int
+                                  ) -> bool:
+            # pymavlink records a stream's timestamp before it verifies the signature, so one
+            # forged frame with a far-future timestamp would make every genuine frame after
+            # it "old". A frame that fails the check must not move its stream's timestamp.
+            stream = (msgbuf[-13], src_system, src_component)
+            before = mav.signing.stream_timestamps.get(stream)
+            ok = check(msgbuf, src_system, src_component)
+            if not ok:
+                if before is None:
+                    mav.signing.stream_timestamps.pop(stream, None)
+                else:
+                    mav.signing.stream_timestamps[stream] = before
+            return ok
+
+        mav.check_signature = check_keeping_streams
+        self.signed = True
+
+    @property
+    def signing_counters(self) -> dict[str, int]:
+        """Frames accepted and refused by the signature check (all 0 when not signing)."""
+        sg = self._conn.mav.signing
+        return {"good": sg.goodsig_count, "bad_signature": sg.badsig_count,
+                "unsigned": sg.unsigned_count, "rejected": sg.reject_count}
 
     def _drain(self, out: list[Any]) -> None:
         # The connection's own recv (it also learns udpin peers) and the dialect's parser;
@@ -214,11 +265,19 @@ class Link:
         conn = self._conn
         mav = conn.mav
         hook = self.hook
+        udp = self.spec.kind in ("udpin", "udpout")
         for _ in range(self._max_drain):
+            addr = None
             try:
-                data = conn.recv(_READ_SIZE)
+                if udp:
+                    data, addr = self._recv_datagram()
+                else:
+                    data = conn.recv(_READ_SIZE)
             except OSError as exc:
-                raise LinkError(f"{self.url}: receive failed: {exc}") from exc
+                raise LinkError(f"{self.url}: receive failed: {exc}", url=self.url) from exc
+            if addr is not None and self.peer is not None and addr != self.peer:
+                self._foreign += 1
+                continue
             msgs = mav.parse_buffer(data if data else b"")
             if msgs is None:
                 if not data:
@@ -229,13 +288,34 @@ class Link:
                     self._bad += 1
                     continue
                 self._rx += 1
+                if addr is not None:
+                    self._sources[id(msg)] = addr
                 if hook is not None:
-                    hook("rx", self._clock_ns(), bytes(msg.get_msgbuf()), msg)
+                    hook("rx", self.clock_ns(), bytes(msg.get_msgbuf()), msg)
                 out.append(msg)
+
+    def _recv_datagram(self) -> tuple[bytes, tuple[str, int] | None]:
+        """One datagram and its sender, as mavutil's UDP recv reads it (a listening link
+        learns its peers from them until a peer is locked)."""
+        conn = self._conn
+        try:
+            data, addr = conn.port.recvfrom(_UDP_MAX)
+        except BlockingIOError:
+            return b"", None
+        except OSError as exc:
+            if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                return b"", None
+            raise
+        addr = (str(addr[0]), int(addr[1]))
+        if self.spec.kind == "udpin" and self.peer is None:
+            conn.clients.add(addr)
+            conn.clients_last_alive[addr] = time.time()
+        return data, addr
 
     def recv(self, timeout_s: float = 0.0) -> list[Any]:
         """Frames received so far, waiting up to `timeout_s` for the first one."""
         self._check_open()
+        self._sources.clear()
         out: list[Any] = []
         self._drain(out)
         if out or timeout_s <= 0.0:
@@ -258,10 +338,10 @@ class Link:
         try:
             self._conn.mav.send(msg)
         except OSError as exc:
-            raise LinkError(f"{self.url}: send failed: {exc}") from exc
+            raise LinkError(f"{self.url}: send failed: {exc}", url=self.url) from exc
         self._tx += 1
         if self.hook is not None:
-            self.hook("tx", self._clock_ns(), bytes(msg.get_msgbuf()), msg)
+            self.hook("tx", self.clock_ns(), bytes(msg.get_msgbuf()), msg)
         return True
 
     def write(self, frame: bytes) -> bool:
@@ -275,10 +355,10 @@ class Link:
         try:
             self._conn.write(bytes(frame))
         except OSError as exc:
-            raise LinkError(f"{self.url}: write failed: {exc}") from exc
+            raise LinkError(f"{self.url}: write failed: {exc}", url=self.url) from exc
         self._tx += 1
         if self.hook is not None:
-            self.hook("tx", self._clock_ns(), bytes(frame), None)
+            self.hook("tx", self.clock_ns(), bytes(frame), None)
         return True
 
     def _has_peer(self) -> bool:
@@ -291,7 +371,7 @@ class Link:
 
     def _check_open(self) -> None:
         if self._closed:
-            raise LinkError(f"{self.url}: link is closed")
+            raise LinkError(f"{self.url}: link is closed", url=self.url)
 
     def close(self) -> None:
         if not self._closed:
@@ -303,8 +383,3 @@ class Link:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def open_raw(url: str, **kwargs: Any) -> Link:
-    """A Link for resending recorded frames with `write(frame)` (replay --to)."""
-    return Link(url, **kwargs)

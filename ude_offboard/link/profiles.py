@@ -17,7 +17,7 @@
 (3) PX4 >= 1.14 ignores the message entirely.
 
 Wire normalization (codec.py applies it): thrust_wire = thrust_n / vehicle.thrust_max_n in 0..1,
-torque_wire = torque / vehicle.torque_max_nm per axis in -1..1 (DESIGN.md §1).
+torque_wire = torque / vehicle.torque_max_nm per axis in -1..1 (docs/design.md §1).
 
 ArduPilot needs two parameters on the vehicle that the companion does not set: GUID_OPTIONS
 with bit 3 ("SetAttitudeTarget_ThrustAsThrust", add 8) so that `thrust` is thrust, and
@@ -34,11 +34,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 from ude_offboard.errors import ConfigError
 from ude_offboard.link.connection import mavlink
 
 ARM_ORDERS = ("mode_then_arm", "arm_then_mode")
+
+
+class Output(StrEnum):
+    """What the companion sends (docs/design.md §4)."""
+
+    ATTITUDE = "attitude"  # SET_ATTITUDE_TARGET: the outer loop here, the stack's attitude loop
+    ACTUATOR = "actuator"  # SET_ACTUATOR_CONTROL_TARGET: the whole cascade here
+
+
+OUTPUTS = tuple(o.value for o in Output)
 
 PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD",
                   7: "STABILIZED", 8: "RATTITUDE"}

@@ -7,7 +7,7 @@ tests drive it with scripted vehicle messages and fake time.
     WAIT_VEHICLE -> CONFIGURE -> PRESTREAM -> REQUEST_MODE <-> ARMING -> ACTIVE
                                                      any -> FAILSTOP | STOPPING -> STOPPED
 
-Rules it enforces (PX4_COMPAT.md; the clients' conventions):
+Rules it enforces (docs/px4-compat.md; the clients' conventions):
 - a companion HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID) every second;
 - the vehicle is the first HEARTBEAT from component 1 of an autopilot (or `target_system`);
 - CONFIGURE asks for the profile's telemetry at `rate_hz` with SET_MESSAGE_INTERVAL, one
@@ -21,8 +21,10 @@ Rules it enforces (PX4_COMPAT.md; the clients' conventions):
 - only the latest telemetry tick is answered, once, and only while it is fresh: there is no
   keep-alive that repeats an old setpoint;
 - fail-stop: streaming stops for good (so the vehicle's own offboard-loss failsafe acts) when
-  no usable telemetry arrived for `stale_s`, the controller's command is invalid, the vehicle's
-  HEARTBEAT is lost, or a request is refused;
+  no new telemetry tick (the vehicle's time advancing) arrived for `stale_s`, the new ticks
+  over the last `rate_window_s` fall below `min_rate_hz`, a TIMESYNC round trip exceeds
+  `max_rtt_s`, the controller's command is invalid, the vehicle's HEARTBEAT is lost, or a
+  request is refused;
 - in ACTIVE, a HEARTBEAT out of the offboard mode is a mode drop, and a disarmed one a disarm:
   both are reported and fail-stop (the pilot or the failsafe owns the vehicle now);
 - stop(): streaming stops at once; with stop_action "land" and the vehicle armed, NAV_LAND is
@@ -32,7 +34,6 @@ Rules it enforces (PX4_COMPAT.md; the clients' conventions):
 
 from __future__ import annotations
 
-import enum
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -49,123 +50,35 @@ from ude_offboard.link.codec import (
     actuator_target,
     attitude_target,
 )
-from ude_offboard.link.connection import (
-    COMPANION_COMPONENT_ID,
-    DEFAULT_SOURCE_SYSTEM,
-    mavlink,
+from ude_offboard.link.commands import AckOutcome, CommandKind, CommandQueue, PendingCommand
+from ude_offboard.link.connection import mavlink
+from ude_offboard.link.profiles import Output, VehicleProfile
+from ude_offboard.link.session_config import (
+    EV_ARMED,
+    EV_COMMAND,
+    EV_FAILSTOP,
+    EV_MODE,
+    EV_MODE_DROP,
+    EV_STATE,
+    EV_STATUSTEXT,
+    EV_STOP,
+    EV_TELEMETRY,
+    EV_VEHICLE,
+    FAULT_EVENTS,
+    STREAMING_STATES,
+    EventKind,
+    SessionConfig,
+    SessionEvent,
+    SessionState,
 )
-from ude_offboard.link.profiles import ARM_ORDERS, CommandSpec, VehicleProfile
+
+__all__ = ["FAULT_EVENTS", "EventKind", "OffboardSession", "SessionConfig", "SessionEvent",
+           "SessionState"]
 
 
-class SessionState(enum.StrEnum):
-    WAIT_VEHICLE = "WAIT_VEHICLE"
-    CONFIGURE = "CONFIGURE"
-    PRESTREAM = "PRESTREAM"
-    REQUEST_MODE = "REQUEST_MODE"
-    ARMING = "ARMING"
-    ACTIVE = "ACTIVE"
-    STOPPING = "STOPPING"
-    STOPPED = "STOPPED"
-    FAILSTOP = "FAILSTOP"
-
-
-STREAMING_STATES = frozenset({SessionState.PRESTREAM, SessionState.REQUEST_MODE,
-                              SessionState.ARMING, SessionState.ACTIVE})
-OUTPUTS = ("attitude", "actuator")
-STOP_ACTIONS = ("land", "none")
-
-# Event kinds (SessionEvent.kind).
-EV_STATE = "state"                  # a state change: text "OLD -> NEW"
-EV_VEHICLE = "vehicle"              # the vehicle was found / profile mismatch / heartbeat lost
-EV_COMMAND = "command"              # a command was sent, acknowledged, refused or timed out
-EV_TELEMETRY = "telemetry"          # telemetry rate report, staleness
-EV_MODE = "mode"                    # the vehicle's mode changed (from its HEARTBEAT)
-EV_ARMED = "armed"                  # the vehicle's armed state changed
-EV_MODE_DROP = "mode_drop"          # left the offboard mode while ACTIVE
-EV_FAILSTOP = "failstop"            # streaming stopped for a fault: text says why
-EV_STOP = "stop"                    # clean stop requested
-EV_STATUSTEXT = "statustext"        # a STATUSTEXT from the vehicle
-
-_RESULT_NAMES = {k: v.name.removeprefix("MAV_RESULT_")
-                 for k, v in mavlink.enums["MAV_RESULT"].items()}
 _LANDED_STATES = (mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR,
                   mavlink.MAV_LANDED_STATE_TAKEOFF, mavlink.MAV_LANDED_STATE_LANDING)
 _STREAM_GAP_S = 0.5  # PX4 wants > 2 Hz: a longer gap does not count as streaming
-
-
-@dataclass(frozen=True, slots=True)
-class SessionEvent:
-    t_s: float   # the `now_s` at which it happened
-    kind: str
-    text: str
-
-
-def _check(key: str, value: object, ok: bool, expected: str) -> None:
-    if not ok:
-        raise ConfigError("session." + key, expected, value)
-
-
-def _num(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) \
-        and math.isfinite(value)
-
-
-@dataclass(frozen=True)
-class SessionConfig:
-    output: str = "attitude"            # "attitude" (SET_ATTITUDE_TARGET) | "actuator"
-    rate_hz: float = 200.0              # telemetry rate to request (the control rate)
-    arm_order: str | None = None        # "mode_then_arm" | "arm_then_mode"; None: profile's
-    prestream_s: float = 1.0            # setpoint stream before the mode request (>= 1 s)
-    stale_s: float = 0.1                # no usable telemetry for this long -> fail-stop
-    retry_s: float = 0.5                # resend an unanswered command after this
-    max_attempts: int = 5               # sends per command before giving up
-    confirm_timeout_s: float = 3.0      # ACCEPTED but HEARTBEAT not showing it -> unanswered
-    configure_timeout_s: float = 10.0   # usable telemetry must flow within this
-    vehicle_timeout_s: float = 3.0      # vehicle HEARTBEAT silence -> lost
-    heartbeat_period_s: float = 1.0
-    rate_tolerance: float = 0.8         # a message at >= this x rate_hz counts as "at rate"
-    request_rates: bool = True          # send SET_MESSAGE_INTERVAL in CONFIGURE
-    attitude_source: str = "ATTITUDE_QUATERNION"  # or "ATTITUDE" (Euler) where AQ is missing
-    position_max_age_s: float = 0.1     # LOCAL_POSITION_NED older than the attitude -> unusable
-    stop_action: str = "land"           # "land" | "none"
-    target_system: int = 0              # 0: the first autopilot that sends a HEARTBEAT
-    source_system: int = DEFAULT_SOURCE_SYSTEM         # ours (must match the Link's)
-    source_component: int = COMPANION_COMPONENT_ID
-
-    def __post_init__(self) -> None:
-        _check("output", self.output, self.output in OUTPUTS, f"one of {OUTPUTS}")
-        _check("attitude_source", self.attitude_source, self.attitude_source in
-               ATTITUDE_SOURCES, f"one of {ATTITUDE_SOURCES}")
-        _check("arm_order", self.arm_order, self.arm_order is None or self.arm_order in
-               ARM_ORDERS, f"one of {ARM_ORDERS}")
-        _check("stop_action", self.stop_action, self.stop_action in STOP_ACTIONS,
-               f"one of {STOP_ACTIONS}")
-        _check("prestream_s", self.prestream_s, _num(self.prestream_s) and
-               self.prestream_s >= 1.0, "a number >= 1.0 (PX4 needs a 1 s stream)")
-        for key in ("rate_hz", "stale_s", "retry_s", "position_max_age_s", "confirm_timeout_s",
-                    "configure_timeout_s", "vehicle_timeout_s", "heartbeat_period_s"):
-            v = getattr(self, key)
-            _check(key, v, _num(v) and v > 0, "a number > 0")
-        _check("rate_tolerance", self.rate_tolerance, _num(self.rate_tolerance) and
-               0 < self.rate_tolerance <= 1, "a number in (0, 1]")
-        _check("max_attempts", self.max_attempts, isinstance(self.max_attempts, int) and
-               not isinstance(self.max_attempts, bool) and self.max_attempts >= 1,
-               "an integer >= 1")
-        for key, lo in (("target_system", 0), ("source_system", 1), ("source_component", 1)):
-            v = getattr(self, key)
-            _check(key, v, isinstance(v, int) and not isinstance(v, bool) and lo <= v <= 255,
-                   f"an integer {lo}..255")
-
-
-@dataclass
-class _Pending:
-    spec: CommandSpec
-    kind: str                      # "interval" | "mode" | "arm" | "land"
-    message: str = ""              # for "interval": the message name
-    attempts: int = 0
-    sent_s: float = -math.inf
-    accepted_s: float | None = None  # ACCEPTED or IN_PROGRESS: waiting for confirmation
-    last_result: int | None = None
 
 
 @dataclass
@@ -190,7 +103,7 @@ class OffboardSession:
         self.profile = profile
         self.vehicle = vehicle
         self.config = config = config or SessionConfig()
-        if config.output == "actuator" and not profile.supports_actuator_output:
+        if config.output == Output.ACTUATOR and not profile.supports_actuator_output:
             raise ConfigError("session.output", f"'attitude' ({profile.name} does not accept "
                               "SET_ACTUATOR_CONTROL_TARGET)", config.output)
         self.arm_order = config.arm_order or profile.default_arm_order
@@ -205,16 +118,28 @@ class OffboardSession:
         self.vehicle_in_offboard = False
         self.vehicle_mode = ""
         self.vehicle_in_air: bool | None = None   # from EXTENDED_SYS_STATE, if sent
+        self.vehicle_landed_state = 0             # its MAV_LANDED_STATE (0: none heard)
         self.setpoints_sent = 0
         self._last_hb_rx: float | None = None
         self._next_hb_tx = -math.inf
         self._state_since = 0.0
-        self._pending: _Pending | None = None
-        self._queue: list[_Pending] = []
+        self.commands = CommandQueue(config.retry_s, config.max_attempts,
+                                     config.confirm_timeout_s, config.source_system,
+                                     config.source_component)
         self._meters: dict[str, _RateMeter] = {}
         self._latest: TelemetrySample | None = None
         self._latest_rx = -math.inf
-        self._last_usable_rx: float | None = None
+        self._last_usable_rx: float | None = None  # the last new tick (vehicle time moved)
+        self._tick_times: deque[float] = deque()  # session times of the new ticks, one window
+        self._streaming_since: float | None = None
+        self._next_timesync_s = -math.inf
+        self.rtt_s: float | None = None           # the latest TIMESYNC round trip
+        self.new_ticks = 0
+        self.ignored_messages = 0                 # from systems other than the vehicle
+        self._landing_since: float | None = None  # when the vehicle began to land on our stop
+        self.touchdown_seen = False               # EXTENDED_SYS_STATE ON_GROUND after our stop
+        self.disarm_seen = False                  # the HEARTBEAT disarmed after our stop
+        self.landing_unconfirmed: str | None = None  # why the landing was not confirmed
         self._answered_seq = -1
         self._prestream_start: tuple[float, float] | None = None  # (now_s, vehicle t_s)
         self._last_setpoint_s = -math.inf
@@ -248,6 +173,7 @@ class OffboardSession:
             self._on_heartbeat(msg, src, now_s)
             return None
         if src != self.vehicle_id:
+            self.ignored_messages += 1  # another system: it cannot change anything here
             return None
         if kind == "COMMAND_ACK":
             self._on_ack(msg, now_s)
@@ -258,6 +184,7 @@ class OffboardSession:
         if kind == "EXTENDED_SYS_STATE":
             if msg.landed_state in _LANDED_STATES:
                 self.vehicle_in_air = msg.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND
+                self.vehicle_landed_state = int(msg.landed_state)
             return None
         if self._meters:
             meter = self._meters.get(kind)
@@ -265,13 +192,27 @@ class OffboardSession:
                 t = msg.time_boot_ms * 1e-3 if hasattr(msg, "time_boot_ms") \
                     else msg.time_usec * 1e-6
                 meter.add(t)
+        if kind == "TIMESYNC":
+            self._on_timesync(msg, now_s)
+            return None
         sample = self.assembler.feed(msg)
         if sample is not None:
             self._latest = sample
             self._latest_rx = now_s
-            if sample.usable:
+            if sample.new_tick:
+                # Only a tick whose vehicle time advanced counts as fresh: repeats of a frozen
+                # clock are not telemetry.
                 self._last_usable_rx = now_s
+                self.new_ticks += 1
+                self._tick_times.append(now_s)
+                while self._tick_times and self._tick_times[0] < now_s - self.config.rate_window_s:
+                    self._tick_times.popleft()
         return sample
+
+    def tick_rate_hz(self, now_s: float) -> float:
+        """New telemetry ticks per second over the last rate_window_s (session clock)."""
+        recent = [t for t in self._tick_times if t >= now_s - self.config.rate_window_s]
+        return len(recent) / self.config.rate_window_s
 
     def setpoint(self, cmd: Command, sample: TelemetrySample, now_s: float) -> list[Any]:
         """The setpoint answering `sample` (the latest tick), or [] when nothing may be sent.
@@ -284,7 +225,7 @@ class OffboardSession:
             return []
         vid = self.vehicle_id
         assert vid is not None
-        if self.config.output == "attitude":
+        if self.config.output == Output.ATTITUDE:
             msg = attitude_target(cmd, self.vehicle, self.profile, sample.time_boot_ms,
                                   target_system=vid[0], target_component=vid[1])
         else:
@@ -319,16 +260,33 @@ class OffboardSession:
             text = f"no vehicle HEARTBEAT for {now_s - self._last_hb_rx:.1f} s"
             self._event(now_s, EV_VEHICLE, text)
             if st is SessionState.STOPPING:
-                self._set_state(now_s, SessionState.STOPPED)
+                self._unconfirmed(now_s, text)
             else:
                 self._failstop(now_s, text)
+            return out
+        if st is SessionState.STOPPING and self._landing_since is not None:
+            self._watch_landing(now_s)
             return out
         if st in STREAMING_STATES:
             last = self._last_usable_rx
             if last is None or now_s - last > cfg.stale_s:
-                self._failstop(now_s, "telemetry stale: no usable tick for "
-                               f"{now_s - (last if last is not None else now_s):.3f} s")
+                self._failstop(now_s, "telemetry stale: no new tick (vehicle time advancing) "
+                               f"for {now_s - (last if last is not None else now_s):.3f} s")
                 return out
+            if self._streaming_since is None:
+                self._streaming_since = now_s
+            rate = self.tick_rate_hz(now_s)
+            if now_s - self._streaming_since >= cfg.rate_window_s and rate < cfg.min_rate_hz:
+                self._failstop(now_s, f"telemetry at {rate:.1f} Hz over the last "
+                               f"{cfg.rate_window_s:g} s, below the minimum "
+                               f"{cfg.min_rate_hz:g} Hz")
+                return out
+            if self.rtt_s is not None and self.rtt_s > cfg.max_rtt_s:
+                self._failstop(now_s, f"round trip {self.rtt_s * 1e3:.0f} ms (TIMESYNC) over "
+                               f"the bound {cfg.max_rtt_s * 1e3:.0f} ms")
+                return out
+            if now_s >= self._next_timesync_s:
+                out.append(self._timesync_request(now_s))
         elif st is SessionState.CONFIGURE and now_s - self._state_since > cfg.configure_timeout_s:
             self._failstop(now_s, f"no usable telemetry within {cfg.configure_timeout_s:g} s "
                            f"(latest flags: {self._latest_flags()})")
@@ -338,18 +296,26 @@ class OffboardSession:
         self._service_commands(now_s, out)  # a request the advance just queued goes out now
         return out
 
+    def abort(self, now_s: float, why: str) -> list[Any]:
+        """A fault that the vehicle must not be left to sort out on its own (a geofence
+        breach): a fail-stop (`failure` set, reported as such) that also lands."""
+        if self.done:
+            return []
+        self.failure = why
+        self._event(now_s, EV_FAILSTOP, why)
+        return self.stop(now_s)
+
     def stop(self, now_s: float) -> list[Any]:
         """Clean exit: stop streaming; land if configured and the vehicle is armed."""
         st = self.state
         if st in (SessionState.STOPPED, SessionState.STOPPING):
             return []
-        self._queue.clear()
-        self._pending = None
+        self.commands.clear()
         if self.config.stop_action == "land" and self.vehicle_armed and (
                 st is SessionState.ACTIVE or (self._armed_by_us and st in STREAMING_STATES)):
             self._event(now_s, EV_STOP, "stop requested: streaming stopped, landing")
             self._set_state(now_s, SessionState.STOPPING)
-            self._queue.append(_Pending(self.profile.land_command(), "land"))
+            self.commands.push(self.profile.land_command(), CommandKind.LAND)
             out: list[Any] = []
             self._service_commands(now_s, out)
             return out
@@ -371,7 +337,7 @@ class OffboardSession:
         neither arming nor the switch to offboard starts with a wound-up controller."""
         yaw = to_euler_zyx(sample.meas.q_wxyz)[2]
         thrust = self.vehicle.hover_thrust_n if self.airborne else 0.0
-        return Command(thrust_n=thrust, q_ref_wxyz=from_euler_zyx(0.0, 0.0, yaw), valid=True)
+        return Command(thrust_n=thrust, q_m_wxyz=from_euler_zyx(0.0, 0.0, yaw), valid=True)
 
     # ---- internals ---------------------------------------------------------------------
     def _event(self, now_s: float, kind: str, text: str) -> None:
@@ -387,14 +353,25 @@ class OffboardSession:
         if self.state in (SessionState.FAILSTOP, SessionState.STOPPED):
             return
         self.failure = why
-        self._queue.clear()
-        self._pending = None
+        self.commands.clear()
         self._event(now_s, EV_FAILSTOP, why)
         self._set_state(now_s, SessionState.FAILSTOP)
 
     def _latest_flags(self) -> str:
         s = self._latest
         return "no telemetry" if s is None else (",".join(sorted(s.flags)) or "none")
+
+    def _timesync_request(self, now_s: float) -> Any:
+        """A TIMESYNC request carrying our clock; the vehicle echoes ts1 in its answer."""
+        self._next_timesync_s = now_s + self.config.timesync_period_s
+        return mavlink.MAVLink_timesync_message(0, round(now_s * 1e9) or 1)
+
+    def _on_timesync(self, msg: Any, now_s: float) -> None:
+        if msg.tc1 == 0:
+            return  # a request, not an answer to ours
+        sent_s = msg.ts1 * 1e-9
+        if 0.0 <= now_s - sent_s < 60.0:  # an answer to one of ours (ts1 is our clock)
+            self.rtt_s = now_s - sent_s
 
     def _heartbeat(self) -> Any:
         return mavlink.MAVLink_heartbeat_message(
@@ -413,6 +390,7 @@ class OffboardSession:
                 self._event(now_s, EV_VEHICLE, f"profile {self.profile.name} expects autopilot "
                             f"{self.profile.autopilot}, the vehicle reports {msg.autopilot}")
         elif src != self.vehicle_id:
+            self.ignored_messages += 1
             return
         self._last_hb_rx = now_s
         armed = self.profile.armed(msg.base_mode)
@@ -440,8 +418,8 @@ class OffboardSession:
                 self._failstop(now_s, f"mode drop: {mode}")
             elif "arm" in self._confirmed and not armed:
                 self._failstop(now_s, "vehicle disarmed before ACTIVE")
-        elif st is SessionState.STOPPING and not in_off:
-            self._finish_stop(now_s, f"vehicle in {mode}")
+        elif st is SessionState.STOPPING and not in_off and self._landing_since is None:
+            self._landing(now_s, f"vehicle in {mode}")
         self._advance(now_s)
 
     def _is_autopilot(self, msg: Any, src: tuple[int, int]) -> bool:
@@ -457,82 +435,83 @@ class OffboardSession:
                 if name in ATTITUDE_SOURCES:
                     name = self.config.attitude_source
                 spec = self.profile.message_interval_command(name, self.config.rate_hz)
-                self._queue.append(_Pending(spec, "interval", message=name))
+                self.commands.push(spec, CommandKind.INTERVAL, message=name)
                 self._meters[name] = _RateMeter()
 
     def _on_ack(self, msg: Any, now_s: float) -> None:
-        p = self._pending
-        if p is None or msg.command != p.spec.command:
+        ack = self.commands.on_ack(msg, now_s)
+        if ack is None:
             return
-        ts, tc = getattr(msg, "target_system", 0), getattr(msg, "target_component", 0)
-        if (ts and ts != self.config.source_system) or \
-                (tc and tc != self.config.source_component):
-            return
-        result = int(msg.result)
-        name = _RESULT_NAMES.get(result, str(result))
-        if result != p.last_result:  # PX4 acks some commands twice
-            self._event(now_s, EV_COMMAND, f"{p.spec.name}: {name} (attempt {p.attempts})")
-        p.last_result = result
-        if result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
-            if p.accepted_s is None:  # no resend while confirming, up to confirm_timeout_s
-                p.accepted_s = now_s
-            if result == mavlink.MAV_RESULT_ACCEPTED and p.kind in ("interval", "land"):
-                self._resolve(now_s)
-        elif result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED:
-            p.sent_s = now_s  # retry after retry_s, if attempts remain
-        else:
-            self._fail_command(now_s, p, name)
+        p = ack.command
+        if ack.new_result:
+            self._event(now_s, EV_COMMAND, f"{p.spec.name}: {ack.result_name} "
+                        f"(attempt {p.attempts})")
+        if ack.outcome is AckOutcome.DONE:
+            self._resolve(now_s)
+        elif ack.outcome is AckOutcome.FAILED:
+            self._fail_command(now_s, p, ack.result_name)
 
     def _service_commands(self, now_s: float, out: list[Any]) -> None:
-        cfg = self.config
-        p = self._pending
-        if p is None:
-            if not self._queue:
-                return
-            p = self._pending = self._queue.pop(0)
-        if p.accepted_s is not None:
-            if now_s - p.accepted_s < cfg.confirm_timeout_s:
-                return
-            due = True  # accepted but never confirmed: unanswered
-        else:
-            due = now_s - p.sent_s >= cfg.retry_s
-        if not due:
+        if not self.commands.busy:
             return
-        if p.attempts >= cfg.max_attempts:
-            self._fail_command(now_s, p, "unanswered" if p.accepted_s is None
-                               else "accepted but not confirmed by the HEARTBEAT")
-            return
-        p.attempts += 1
-        p.sent_s = now_s
-        p.accepted_s = None
-        p.last_result = None
         vid = self.vehicle_id
         assert vid is not None
-        out.append(mavlink.MAVLink_command_long_message(
-            vid[0], vid[1], p.spec.command, p.attempts - 1, *p.spec.params))
-        if p.attempts == 1:
-            self._event(now_s, EV_COMMAND, f"{p.spec.name}: sent")
+        done = self.commands.service(now_s, vid)
+        if done.failed is not None:
+            self._fail_command(now_s, done.failed, done.why)
+        elif done.sent is not None:
+            out.append(done.sent)
+            if done.first_attempt:
+                self._event(now_s, EV_COMMAND, f"{self.commands.pending.spec.name}: sent")
 
     def _resolve(self, now_s: float) -> None:
         """The pending command is done; the next queued one goes out on the next service."""
-        p = self._pending
-        self._pending = None
-        if p is not None and p.kind == "land":
-            self._finish_stop(now_s, "land accepted")
+        p = self.commands.finish()
+        if p is not None and p.kind == CommandKind.LAND and self._landing_since is None:
+            self._landing(now_s, "land accepted")
 
-    def _fail_command(self, now_s: float, p: _Pending, why: str) -> None:
+    def _fail_command(self, now_s: float, p: PendingCommand, why: str) -> None:
         self._event(now_s, EV_COMMAND, f"{p.spec.name}: {why} after {p.attempts} attempt(s)")
-        self._pending = None
-        if p.kind == "interval":
+        if p.kind == CommandKind.INTERVAL:
             return  # not fatal: the rate check below reports what actually arrives
-        if p.kind == "land":
-            self._finish_stop(now_s, f"land {why}")
+        if p.kind == CommandKind.LAND:
+            if self._landing_since is None:
+                self._unconfirmed(now_s, f"land {why}")
             return
         self._failstop(now_s, f"{p.spec.name} {why}")
 
+    def _landing(self, now_s: float, why: str) -> None:
+        """The vehicle is landing on our stop: wait (bounded) for touchdown and disarm."""
+        self.commands.clear()
+        self._landing_since = now_s
+        self._event(now_s, EV_STOP, f"{why}: waiting for touchdown and disarm")
+
+    def _watch_landing(self, now_s: float) -> None:
+        if not self.touchdown_seen and self.vehicle_landed_state == \
+                mavlink.MAV_LANDED_STATE_ON_GROUND:
+            self.touchdown_seen = True
+            self._event(now_s, EV_STOP, "touchdown (EXTENDED_SYS_STATE on the ground)")
+        if not self.vehicle_armed:
+            self.disarm_seen = True
+            if not self.touchdown_seen:
+                # No EXTENDED_SYS_STATE (ArduPilot does not send it): the disarm after a land
+                # is the touchdown's only sign.
+                self.touchdown_seen = self.vehicle_landed_state == 0
+            self._finish_stop(now_s, "disarmed" + ("" if self.touchdown_seen else
+                                                   " without a touchdown report"))
+            if not self.touchdown_seen:
+                self.landing_unconfirmed = "disarmed without a touchdown report"
+        elif now_s - (self._landing_since or now_s) > self.config.land_timeout_s:
+            self._unconfirmed(now_s, f"no touchdown and disarm within "
+                                     f"{self.config.land_timeout_s:g} s")
+
+    def _unconfirmed(self, now_s: float, why: str) -> None:
+        self.landing_unconfirmed = why
+        self._finish_stop(now_s, f"landing not confirmed: {why}")
+
     def _finish_stop(self, now_s: float, why: str) -> None:
         if self.state is SessionState.STOPPING:
-            self._pending = None
+            self.commands.clear()
             self._event(now_s, EV_STOP, why)
             self._set_state(now_s, SessionState.STOPPED)
 
@@ -541,14 +520,14 @@ class OffboardSession:
         st = self.state
         cfg = self.config
         if st is SessionState.CONFIGURE:
-            p = self._pending
-            if p is not None and p.kind == "interval":
+            p = self.commands.pending
+            if p is not None and p.kind == CommandKind.INTERVAL:
                 meter = self._meters.get(p.message)
                 if meter is not None and \
                         meter.rate_hz() >= cfg.rate_tolerance * cfg.rate_hz:
                     self._event(now_s, EV_COMMAND, f"{p.spec.name}: arriving at rate")
                     self._resolve(now_s)
-            if self._pending is not None or self._queue:
+            if self.commands.busy:
                 return
             last = self._last_usable_rx
             if last is None or now_s - last > cfg.stale_s:
@@ -564,11 +543,11 @@ class OffboardSession:
                 self._next_step(now_s)
         elif st is SessionState.REQUEST_MODE:
             if self.vehicle_in_offboard:
-                self._command_done(now_s, "mode")
+                self._command_done(now_s, CommandKind.MODE)
                 self._next_step(now_s)
         elif st is SessionState.ARMING:
             if self.vehicle_armed:
-                self._command_done(now_s, "arm")
+                self._command_done(now_s, CommandKind.ARM)
                 self._next_step(now_s)
 
     def _report_rates(self, now_s: float) -> None:
@@ -581,10 +560,10 @@ class OffboardSession:
                             f"requested {cfg.rate_hz:g} Hz")
         self._meters.clear()
 
-    def _command_done(self, now_s: float, kind: str) -> None:
-        if self._pending is not None and self._pending.kind == kind:
-            self._event(now_s, EV_COMMAND, f"{self._pending.spec.name}: confirmed by HEARTBEAT")
-            self._pending = None
+    def _command_done(self, now_s: float, kind: CommandKind) -> None:
+        p = self.commands.finish(kind)
+        if p is not None:
+            self._event(now_s, EV_COMMAND, f"{p.spec.name}: confirmed by HEARTBEAT")
 
     def _next_step(self, now_s: float) -> None:
         """From PRESTREAM / REQUEST_MODE / ARMING to whatever is still missing."""
@@ -593,12 +572,12 @@ class OffboardSession:
             if step == "mode" and not self.vehicle_in_offboard:
                 if self.state is not SessionState.REQUEST_MODE:
                     self._set_state(now_s, SessionState.REQUEST_MODE)
-                    self._queue.append(_Pending(self.profile.set_offboard_command(), "mode"))
+                    self.commands.push(self.profile.set_offboard_command(), CommandKind.MODE)
                 return
             if step == "arm" and not self.vehicle_armed:
                 if self.state is not SessionState.ARMING:
                     self._set_state(now_s, SessionState.ARMING)
-                    self._queue.append(_Pending(self.profile.arm_command(True), "arm"))
+                    self.commands.push(self.profile.arm_command(True), CommandKind.ARM)
                     self._armed_by_us = True
                 return
             self._confirmed.add(step)

@@ -1,4 +1,4 @@
-"""MCAP flight logs (DESIGN.md §6): writer, truncation-tolerant reader, tlog import/export.
+"""MCAP flight logs (docs/design.md §6): writer, truncation-tolerant reader, tlog import/export.
 
 The log stores what the controller of the paper (UDE position loop eqs 5-12, attitude loop eqs
 15-31) saw and sent: every MAVLink frame both ways, the controller state per step and the
@@ -7,15 +7,15 @@ actual and reference pose for Foxglove.
 
 from ude_offboard.log.reader import ChannelInfo, FlightLogContents, LogMessage, read_log
 from ude_offboard.log.tlog import export_tlog, import_tlog
-from ude_offboard.log.writer import (
+from ude_offboard.log.topics import (
     EVENTS_TOPIC,
     POSE_TOPIC,
     RAW_TOPIC,
     STATE_TOPIC,
     TF_TOPIC,
-    FlightLogWriter,
     decoded_topic,
 )
+from ude_offboard.log.writer import FlightLogWriter
 
 __all__ = [
     "EVENTS_TOPIC",

@@ -1,6 +1,6 @@
 """Foxglove messages (JSON encoding) so the Foxglove 3D panel shows the flight.
 
-The project works in NED with body FRD attitude (DESIGN.md §1); Foxglove's 3D panel, like ROS,
+The project works in NED with body FRD attitude (docs/design.md §1); Foxglove's 3D panel, like ROS,
 expects an ENU world. Poses are therefore logged unconverted as ``foxglove.PoseInFrame`` in
 frame ``"ned"`` (position NED in m, orientation = the body FRD -> NED quaternion, paper eq 1-4
 convention), and one ``foxglove.FrameTransform`` on ``/tf`` places frame ``"ned"`` in the ENU

@@ -31,12 +31,13 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 
 from ude_offboard.errors import LogError
 from ude_offboard.log.schemas import decode_json
-from ude_offboard.log.writer import (
+from ude_offboard.log.topics import (
     EVENTS_TOPIC,
     RAW_TOPIC,
     STATE_TOPIC,
     TOOL_METADATA,
     Direction,
+    decoded_topic,
 )
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -170,7 +171,7 @@ class FlightLogContents:
 
     def decoded(self, direction: Direction, name: str) -> list[LogMessage]:
         """Decoded JSON messages of one MAVLink type, e.g. decoded("rx", "ATTITUDE_QUATERNION")."""
-        return self.messages(f"/mavlink/{direction}/{name}")
+        return self.messages(decoded_topic(direction, name))
 
     def state(self) -> list[LogMessage]:
         return self.messages(STATE_TOPIC)
@@ -234,21 +235,22 @@ def read_log(path: str | os.PathLike[str]) -> FlightLogContents:
     try:
         f = open(p, "rb")
     except OSError as e:
-        raise LogError(f"cannot open log {p}: {e}") from e
+        raise LogError(f"cannot open log {p}: {e}", path=str(p)) from e
     with f:
         try:
             size = os.fstat(f.fileno()).st_size
             head = f.read(len(MCAP_MAGIC))
             f.seek(0)
         except OSError as e:
-            raise LogError(f"cannot read log {p}: {e}") from e
+            raise LogError(f"cannot read log {p}: {e}", path=str(p)) from e
         if head != MCAP_MAGIC:
             if head and MCAP_MAGIC.startswith(head):
                 raise LogError(
                     f"{p}: expected an MCAP file, found only {len(head)} bytes of its magic "
                     "(file cut before any record)"
                 )
-            raise LogError(f"{p}: expected an MCAP file (magic {MCAP_MAGIC!r}), found {head[:8]!r}")
+            raise LogError(f"{p}: expected an MCAP file (magic {MCAP_MAGIC!r}), found "
+                           f"{head[:8]!r}", path=str(p))
         contents = FlightLogContents(path=p, bytes_total=size)
         _read_records(f, contents)
     return contents

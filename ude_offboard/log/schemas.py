@@ -1,4 +1,4 @@
-"""JSON encodings and JSON Schemas of the MCAP log (DESIGN.md §6).
+"""JSON encodings and JSON Schemas of the MCAP log (docs/design.md §6).
 
 MAVLink messages are logged as JSON objects whose schema is generated from pymavlink's message
 definitions (the message class carries field names, C types, array lengths and units):

@@ -1,7 +1,7 @@
 """MAVLink telemetry logs (.tlog, as written by MAVProxy and QGroundControl) <-> MCAP.
 
 A tlog is a sequence of records: an 8-byte big-endian UNIX time in microseconds, then one raw
-MAVLink frame (DESIGN.md §6). There is no direction flag: MAVProxy writes both the vehicle's
+MAVLink frame (docs/design.md §6). There is no direction flag: MAVProxy writes both the vehicle's
 frames and its own in one file, and so does ``export_tlog`` by default (rx and tx merged in log
 time order). ``import_tlog`` parses the frames with pymavlink's parser and assigns a direction
 per frame: "tx" for the sources in ``tx_sources`` (default: any component 191, the onboard
@@ -17,7 +17,8 @@ from collections.abc import Callable, Iterable
 
 from ude_offboard.errors import LogError
 from ude_offboard.log.reader import read_log
-from ude_offboard.log.writer import Direction, FlightLogWriter
+from ude_offboard.log.topics import Direction
+from ude_offboard.log.writer import FlightLogWriter
 
 _TIME = struct.Struct(">Q")
 COMPANION_COMPID = 191  # MAV_COMP_ID_ONBOARD_COMPUTER

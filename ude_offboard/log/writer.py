@@ -1,6 +1,6 @@
 """FlightLogWriter: every MAVLink frame, the controller state and Foxglove poses to one MCAP file.
 
-Layout (DESIGN.md §6):
+Layout (docs/design.md §6):
 
 =========================== ================= ===============================================
 topic                       message encoding  content
@@ -62,17 +62,19 @@ from mcap.writer import CompressionType, Writer
 from ude_offboard import __version__
 from ude_offboard.errors import LogError
 from ude_offboard.log import foxglove, schemas
-
-Direction = Literal["rx", "tx"]
+from ude_offboard.log.topics import (
+    EVENTS_TOPIC,
+    POSE_TOPIC,
+    RAW_TOPIC,
+    STATE_TOPIC,
+    TF_TOPIC,
+    TOOL_METADATA,
+    Direction,
+    decoded_topic,
+)
 
 RAW_ENCODING = "mavlink"
 LOG_FORMAT_VERSION = "1"
-RAW_TOPIC = {"rx": "/mavlink/raw/rx", "tx": "/mavlink/raw/tx"}
-STATE_TOPIC = "/ude/state"
-EVENTS_TOPIC = "/ude/events"
-POSE_TOPIC = {"actual": "/pose/actual", "reference": "/pose/reference"}
-TF_TOPIC = "/tf"
-TOOL_METADATA = "ude_offboard"
 _MAX_PENDING = 64  # queued frames before they are encoded anyway
 
 _COMPRESSION = {
@@ -80,11 +82,6 @@ _COMPRESSION = {
     "lz4": CompressionType.LZ4,
     "none": CompressionType.NONE,
 }
-
-
-def decoded_topic(direction: Direction, name: str) -> str:
-    """Topic of the decoded messages of one MAVLink message type."""
-    return f"/mavlink/{direction}/{name}"
 
 
 def _vehicle_time_ns(msg: Any) -> int | None:
@@ -166,7 +163,7 @@ class FlightLogWriter:
         try:
             self._file = open(self.path, "wb")
         except OSError as e:
-            raise LogError(f"cannot create log file {self.path}: {e}") from e
+            raise LogError(f"cannot create log file {self.path}: {e}", path=str(self.path)) from e
         self._mcap = Writer(
             self._file,
             chunk_size=chunk_size,
@@ -231,14 +228,9 @@ class FlightLogWriter:
             raise LogError(f"json metadata {name!r}: expected a finite JSON-able value: {e}") from e
         self._mcap.add_metadata(name, {"encoding": "json", "json": text})
 
-    def write_metadata(self, name: str, data: Mapping[str, str]) -> None:
-        """Add one metadata record (string keys and values)."""
-        with self._lock:
-            self._check_open()
-            self._guard(self._add_metadata, name, data)
-
     def write_json_metadata(self, name: str, obj: Any) -> None:
-        """Add one metadata record holding a JSON document (read with metadata_json(name))."""
+        """Add one metadata record holding a JSON document (read with metadata_json(name));
+        the flight's verdict is written so at its end."""
         with self._lock:
             self._check_open()
             self._guard(self._add_json_metadata, name, obj)
@@ -383,20 +375,22 @@ class FlightLogWriter:
                 self._mcap.finish()
                 self._file.flush()
             except OSError as e:
-                raise LogError(f"cannot finish log file {self.path}: {e}") from e
+                raise LogError(f"cannot finish log file {self.path}: {e}",
+                               path=str(self.path)) from e
             finally:
                 self._file.close()
 
     # -- internals (called with the lock held) -----------------------------------------------
     def _check_open(self) -> None:
         if self._closed:
-            raise LogError(f"log {self.path}: expected an open writer, found it closed")
+            raise LogError(f"log {self.path}: expected an open writer, found it closed",
+                           path=str(self.path))
 
     def _guard(self, fn: Callable[..., Any], *args: Any) -> Any:
         try:
             return fn(*args)
         except OSError as e:
-            raise LogError(f"cannot write log file {self.path}: {e}") from e
+            raise LogError(f"cannot write log file {self.path}: {e}", path=str(self.path)) from e
 
     def _decode(self, frame: bytes) -> Any:
         try:

@@ -1,4 +1,4 @@
-"""`ude-offboard replay LOG --rerun | --to URL`.
+"""Replaying a log: `rerun` (the controller again on the logged telemetry) and `resend`.
 
 --rerun rebuilds the controller and the mission from the log's metadata (the resolved
 config and flight options), feeds them the logged telemetry frames in the order they were
@@ -12,19 +12,21 @@ became active, both in the log). Exit 1 with a summary of the first mismatches.
 
 from __future__ import annotations
 
-import argparse
 import math
 import time
 from dataclasses import dataclass, field
 
 from ude_offboard.control import Cascade
 from ude_offboard.control.params import params_from_dict
-from ude_offboard.errors import LinkError, LogError
-from ude_offboard.link import OffboardSession, SessionConfig, get_profile
+from ude_offboard.errors import ConfigError, LogError
+from ude_offboard.flight.spec import FlightSpec, build_mission, control_step, start_mission
+from ude_offboard.link import Link, OffboardSession, SessionConfig, get_profile
 from ude_offboard.link.codec import actuator_target, attitude_target
 from ude_offboard.link.connection import mavlink
+from ude_offboard.link.profiles import Output
 from ude_offboard.log import read_log
 
+MIN_SPEED, MAX_SPEED = 1e-3, 1e3  # resend pace: slower than real time by 1000x at most
 COMPARED = ("valid", "thrust_n", "torque_frd_nm", "q_m_wxyz", "omega_m_frd_rad_s", "q_r_wxyz")
 SETPOINTS = ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
 
@@ -80,8 +82,6 @@ def _same(a: object, b: object) -> bool:
 
 
 def rerun(path: str, max_reported: int = 10) -> RerunResult:
-    from ude_offboard.runner import FlightSpec, build_mission, control_step
-
     contents = read_log(path)
     res = RerunResult(truncated=contents.truncated,
                       recovered_messages=contents.recovered_messages)
@@ -126,6 +126,7 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
             activated = True
             t_active = sample.t_s
             cascade.reset()
+            start_mission(spec, mission, sample.meas, session.airborne)
         # The mission clock is recomputed from the vehicle's time, not taken from the log.
         t_m = sample.t_s - t_active
         if t_m != rec["t_mission_s"]:
@@ -138,8 +139,8 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
             "valid": cmd.valid,
             "thrust_n": cmd.thrust_n,
             "torque_frd_nm": list(cmd.torque_frd_nm),
-            "q_m_wxyz": list(cmd.q_ref_wxyz),
-            "omega_m_frd_rad_s": list(cmd.omega_ref_frd_rad_s),
+            "q_m_wxyz": list(cmd.q_m_wxyz),
+            "omega_m_frd_rad_s": list(cmd.omega_m_frd_rad_s),
             "q_r_wxyz": list(cascade.state.q_r_wxyz),
         }
         res.compared += 1
@@ -149,7 +150,7 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
         if sent is not None:
             res.frames_compared += 1
             tgt = {"target_system": sent.target_system, "target_component": sent.target_component}
-            if spec.output == "attitude":
+            if spec.output == Output.ATTITUDE:
                 again = attitude_target(cmd, params.vehicle, profile, sample.time_boot_ms, **tgt)
             else:
                 again = actuator_target(cmd, params.vehicle, profile,
@@ -171,15 +172,13 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
 
 def resend(path: str, url: str, speed: float = 1.0) -> int:
     """Send the logged vehicle frames to `url` at the recorded pace; returns frames sent."""
-    from ude_offboard.link.connection import open_raw
-
-    if not speed > 0.0:
-        raise LinkError(f"--speed: expected > 0, found {speed}")
+    if not MIN_SPEED <= speed <= MAX_SPEED:
+        raise ConfigError("--speed", f"a number in [{MIN_SPEED:g}, {MAX_SPEED:g}]", speed)
     contents = read_log(path)
     frames = contents.frames("rx")
     if not frames:
         return 0
-    out = open_raw(url)
+    out = Link(url)
     try:
         t0_log = frames[0].log_time_ns
         t0 = time.monotonic()
@@ -192,22 +191,3 @@ def resend(path: str, url: str, speed: float = 1.0) -> int:
     finally:
         out.close()
     return len(frames)
-
-
-def replay_main(args: argparse.Namespace) -> int:
-    if args.to:
-        n = resend(args.log, args.to, args.speed)
-        print(f"resent {n} vehicle frames to {args.to}")
-        return 0
-    res = rerun(args.log)
-    if res.note:
-        print(res.note)
-    if res.compared == 0 and res.mismatch_count == 0:
-        print(f"replayed {res.steps} steps: no controlled step in the log, nothing to compare")
-        return 1
-    print(f"replayed {res.steps} steps, compared {res.compared} commands and "
-          f"{res.frames_compared} setpoint frames: "
-          + ("all identical" if res.ok else f"{res.mismatch_count} mismatching fields"))
-    for line in res.mismatches:
-        print("  " + line)
-    return 0 if res.ok else 1

@@ -1,6 +1,6 @@
 """Flight reports: the paper's Table II metrics and link health, from a flight's records.
 
-Inputs are the per-step `/ude/state` records the runner logs (see runner.py for the
+Inputs are the per-step `/ude/state` records the runner logs (see flight/runner.py for the
 fields), the send times of the setpoints and the logged events. Metrics:
 - position RMSE per axis (m) of pos_ned_m against the position reference;
 - roll, pitch, yaw tracking RMSE (deg), each against q_m (the reference model's output,
@@ -22,8 +22,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ude_offboard.control import quaternion as qm
-
-PLAN_STAGES = ("takeoff", "settle", "ramp")
+from ude_offboard.control.sequence import PREPARATION_STAGES
+from ude_offboard.flight.verdict import VERDICT_EVENT, VerdictTracker
+from ude_offboard.link.session import FAULT_EVENTS
+from ude_offboard.log import read_log
 
 
 @dataclass(frozen=True)
@@ -40,19 +42,21 @@ class FlightReport:
     events: list[dict] = field(default_factory=list)
     stages: dict[str, float] = field(default_factory=dict)  # stage name -> first time (s)
     recovered_note: str = ""
+    verdict: dict = field(default_factory=dict)  # flight/verdict.py Verdict.as_dict()
 
     def to_json(self) -> str:
         """JSON with null where a metric has no value (NaN is not JSON)."""
-        return json.dumps(_finite_or_null(asdict(self)), indent=2, allow_nan=False)
+        return json.dumps(json_safe(asdict(self)), indent=2, allow_nan=False)
 
 
-def _finite_or_null(x: object) -> object:
+def json_safe(x: object) -> object:
+    """Plain JSON types with None for a non-finite float (NaN is not JSON)."""
     if isinstance(x, float):
         return x if math.isfinite(x) else None
     if isinstance(x, dict):
-        return {k: _finite_or_null(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_finite_or_null(v) for v in x]
+        return [json_safe(v) for v in x]
     return x
 
 
@@ -67,15 +71,24 @@ def euler_errors_deg(q: Sequence[Sequence[float]], q_ref: Sequence[Sequence[floa
     return _wrap_deg(np.degrees(r - e))
 
 
-def _rmse(x: np.ndarray) -> tuple[float, float, float]:
+def rms(x: np.ndarray) -> tuple[float, ...]:
+    """Per-column RMS of an (N, k) array; NaN for each column when N = 0."""
     if x.size == 0:
-        return (math.nan, math.nan, math.nan)
-    return tuple(float(v) for v in np.sqrt(np.mean(x * x, axis=0)))  # type: ignore[return-value]
+        return (math.nan,) * x.shape[1]
+    return tuple(float(v) for v in np.sqrt(np.mean(x * x, axis=0)))
+
+
+def peak(x: np.ndarray) -> tuple[float, ...]:
+    """Per-column max |x| of an (N, k) array; NaN for each column when N = 0."""
+    if x.size == 0:
+        return (math.nan,) * x.shape[1]
+    return tuple(float(v) for v in np.max(np.abs(x), axis=0))
 
 
 def default_window(records: Sequence[Mapping]) -> tuple[float, float]:
+    """Vehicle-time window of the mission proper: after take-off, settle and ramp."""
     active = [r for r in records if r.get("active", True)]
-    mission = [r for r in active if r.get("stage_name") not in PLAN_STAGES]
+    mission = [r for r in active if r.get("stage_name") not in PREPARATION_STAGES]
     use = mission or active
     if not use:
         return (math.nan, math.nan)
@@ -108,11 +121,10 @@ def build_report(
     return FlightReport(
         window_s=(float(t0), float(t1)),
         samples=len(sel),
-        rmse_pos_m=_rmse(e_pos),
-        rmse_att_vs_qm_deg=_rmse(e_qm),
-        rmse_att_vs_qr_deg=_rmse(e_qr),
-        max_pos_err_m=tuple(float(v) for v in np.max(np.abs(e_pos), axis=0))
-        if len(sel) else (math.nan,) * 3,  # type: ignore[arg-type]
+        rmse_pos_m=rms(e_pos),  # type: ignore[arg-type]
+        rmse_att_vs_qm_deg=rms(e_qm),  # type: ignore[arg-type]
+        rmse_att_vs_qr_deg=rms(e_qr),  # type: ignore[arg-type]
+        max_pos_err_m=peak(e_pos),  # type: ignore[arg-type]
         setpoint_rate_hz=float(rate),
         latency_p50_ms=float(np.percentile(lat, 50) * 1e3) if lat.size else math.nan,
         latency_p99_ms=float(np.percentile(lat, 99) * 1e3) if lat.size else math.nan,
@@ -140,10 +152,39 @@ def format_report(rep: FlightReport, title: str = "Tracking (Table II metrics)")
     ]
     if rep.stages:
         lines.append("stages: " + ", ".join(f"{k} @ {v:.2f} s" for k, v in rep.stages.items()))
-    notable = [e for e in rep.events if e.get("kind") in ("failsafe", "mode_drop", "failstop")]
+    notable = [e for e in rep.events if e.get("kind") in FAULT_EVENTS]
     lines.append(f"events: {len(rep.events)} ({len(notable)} failsafe/mode-drop)")
     for e in notable:
         lines.append(f"  {e.get('t_s', '?')}: {e.get('kind')}: {e.get('text', '')}")
     if rep.recovered_note:
         lines.append(rep.recovered_note)
+    if rep.verdict:
+        reasons = rep.verdict.get("reasons") or []
+        lines.append(f"verdict: {rep.verdict.get('verdict')}"
+                     + (f" ({'; '.join(reasons)})" if reasons else ""))
     return "\n".join(lines)
+
+
+def report_from_log(path: str, window: tuple[float, float] | None = None) -> FlightReport:
+    """The report of a (possibly truncated) log file."""
+    contents = read_log(path)
+    records = contents.state_records()
+    events = contents.events()
+    sent = [r["t_s"] for r in records if r.get("sent")]
+    rep = build_report(records, sent, events, window)
+    verdict = contents.metadata_json(VERDICT_EVENT)
+    if verdict is None:
+        # A log without the verdict record: the companion never finished the flight (killed,
+        # crashed, cut log). Judge what the log holds, and that it did not finish.
+        tracker = VerdictTracker()
+        for rec in records:
+            tracker.on_record(rec)
+        for ev in events:
+            tracker.on_event(ev)
+        verdict = tracker.verdict(False, "the log ends without a verdict: the companion did "
+                                         "not finish the flight").as_dict()
+    note = ""
+    if contents.truncated:
+        note = (f"log truncated: recovered {contents.recovered_messages} messages"
+                + (f" ({contents.error})" if contents.error else ""))
+    return FlightReport(**{**rep.__dict__, "recovered_note": note, "verdict": verdict})

@@ -25,16 +25,17 @@ from typing import Any
 
 import numpy as np
 
+from ude_offboard.analysis.report import euler_errors_deg
 from ude_offboard.control import quaternion as qm
+from ude_offboard.control.toss_recovery import STAGE_NAMES
 from ude_offboard.errors import ConfigError
-from ude_offboard.report import euler_errors_deg
+from ude_offboard.log import read_log
 
 FIG_SIZE_IN = (10.0, 7.0)
 DPI = 100
 FIG_SIZE_PX = (int(FIG_SIZE_IN[0] * DPI), int(FIG_SIZE_IN[1] * DPI))
 TOSS_PLOT_S = 20.0  # the paper plots Case I's first 20 s
-STAGE_LABELS = {1: "1 launch detection", 2: "2 attitude", 3: "3 height",
-                4: "4 horizontal velocity", 5: "5 full DOF"}
+STAGE_LABELS = {k: f"{k} {name}" for k, name in STAGE_NAMES.items()}
 STYLE = {"ude": {"color": "tab:blue", "lw": 2.2, "label": "UDE"},
          "hybrid": {"color": "tab:red", "lw": 0.9, "label": "hybrid [1]"}}
 
@@ -117,6 +118,16 @@ def _xlim(ax: Any, s: _Series) -> None:
         ax.set_xlim(0.0, TOSS_PLOT_S)
 
 
+def _finish_panels(fig: Any, axes: Sequence[Any], s: _Series, path: Path) -> Path:
+    """Stage markers (labelled on the first panel), the toss' time range, grid; save."""
+    for ax in axes:
+        _mark_stages(ax, s, ax is axes[0])
+        _xlim(ax, s)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _finish(fig, path)
+
+
 def _stage_note(s: _Series) -> str:
     if not s.toss:
         return ""
@@ -142,12 +153,7 @@ def plot_positions_euler(s: _Series, path: Path, title: str) -> Path:
     b.set_xlabel("mission time (s)")
     b.set_title("(b) Euler angles" + _stage_note(s), fontsize=10)
     b.legend(ncol=6, fontsize=8, loc="best")
-    for ax in (a, b):
-        _mark_stages(ax, s, ax is a)
-        _xlim(ax, s)
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return _finish(fig, path)
+    return _finish_panels(fig, (a, b), s, path)
 
 
 def plot_quaternion(s: _Series, path: Path, title: str) -> Path:
@@ -160,14 +166,10 @@ def plot_quaternion(s: _Series, path: Path, title: str) -> Path:
         if s.toss:  # the whole unit range is visited; elsewhere autoscale to show detail
             ax.set_ylim(-1.05, 1.05)
         ax.legend(fontsize=8, loc="upper right")
-        ax.grid(alpha=0.3)
-        _mark_stages(ax, s, i == 0)
-        _xlim(ax, s)
     axes[0].set_title(f"unit quaternion (body FRD -> NED) and reference model q_m  {title}",
                       fontsize=10, pad=14 if s.toss else 6)
     axes[-1].set_xlabel("mission time (s)")
-    fig.tight_layout()
-    return _finish(fig, path)
+    return _finish_panels(fig, list(axes), s, path)
 
 
 def plot_inputs(s: _Series, path: Path, title: str) -> Path:
@@ -183,12 +185,7 @@ def plot_inputs(s: _Series, path: Path, title: str) -> Path:
     b.set_ylabel("torque FRD (N m)")
     b.set_xlabel("mission time (s)")
     b.legend(ncol=3, fontsize=8)
-    for ax in (a, b):
-        _mark_stages(ax, s, ax is a)
-        _xlim(ax, s)
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return _finish(fig, path)
+    return _finish_panels(fig, (a, b), s, path)
 
 
 def plot_errors(s: _Series, path: Path, title: str) -> Path:
@@ -210,11 +207,7 @@ def plot_errors(s: _Series, path: Path, title: str) -> Path:
                 fontsize=10)
     for ax in (a, b):
         ax.legend(ncol=3, fontsize=8)
-        _mark_stages(ax, s, ax is a)
-        _xlim(ax, s)
-        ax.grid(alpha=0.3)
-    fig.tight_layout()
-    return _finish(fig, path)
+    return _finish_panels(fig, (a, b), s, path)
 
 
 def plot_records(records: Sequence[Mapping[str, Any]], out_dir: str | Path, stem: str,
@@ -236,8 +229,6 @@ def plot_records(records: Sequence[Mapping[str, Any]], out_dir: str | Path, stem
 
 def plot_log(log_path: str | Path, out_dir: str | Path) -> list[Path]:
     """The per-flight figures of a log (`ude-offboard report LOG --plots DIR`)."""
-    from ude_offboard.log import read_log
-
     _pyplot()
     contents = read_log(str(log_path))
     records = contents.state_records()
@@ -258,9 +249,18 @@ def plot_overlay(flights: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: st
     def style(c: str) -> dict[str, Any]:
         return dict(STYLE.get(c, {"color": "k", "lw": 1.0, "label": c}))
 
-    def mark(ax: Any) -> None:
-        if step_t_mission_s is not None:
-            ax.axvline(step_t_mission_s, color="0.3", lw=0.8, ls=":")
+    def finish(fig: Any, axes: Any, suptitle: str, path: Path, legend_size: int = 7) -> Path:
+        """Step marker and grid on every panel, a legend on the first, x labels below."""
+        for ax in axes.flat:
+            if step_t_mission_s is not None:
+                ax.axvline(step_t_mission_s, color="0.3", lw=0.8, ls=":")
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(fontsize=legend_size, loc="upper right")
+        for ax in axes[-1]:
+            ax.set_xlabel("mission time (s)")
+        fig.suptitle(suptitle, fontsize=10)
+        fig.tight_layout()
+        return _finish(fig, path)
 
     fig, axes = plt.subplots(3, 2, figsize=FIG_SIZE_IN, sharex=True)
     for i in range(3):
@@ -277,16 +277,9 @@ def plot_overlay(flights: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: st
                     label=f"{st['label']}: of q_r")
         pa.set_ylabel(f"{'xyz'[i]} (m)")
         ea.set_ylabel(f"{('roll', 'pitch', 'yaw')[i]} (deg)")
-        for ax in (pa, ea):
-            mark(ax)
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="upper right")
     axes[0, 1].legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("mission time (s)")
-    axes[-1, 1].set_xlabel("mission time (s)")
-    fig.suptitle(f"positions and Euler angles  {title}", fontsize=10)
-    fig.tight_layout()
-    paths.append(_finish(fig, out / f"{stem}_positions_euler.png"))
+    paths.append(finish(fig, axes, f"positions and Euler angles  {title}",
+                        out / f"{stem}_positions_euler.png"))
 
     fig, axes = plt.subplots(3, 2, figsize=FIG_SIZE_IN, sharex=True)
     for i in range(3):
@@ -297,15 +290,7 @@ def plot_overlay(flights: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: st
             ea.plot(s.t, s.err_att[:, i], **st)
         pa.set_ylabel(f"E_{'xyz'[i]} (mm)")
         ea.set_ylabel(f"E_{('Roll', 'Pitch', 'Yaw')[i]} vs q_m (deg)")
-        for ax in (pa, ea):
-            mark(ax)
-            ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="upper right")
-    axes[-1, 0].set_xlabel("mission time (s)")
-    axes[-1, 1].set_xlabel("mission time (s)")
-    fig.suptitle(f"tracking errors  {title}", fontsize=10)
-    fig.tight_layout()
-    paths.append(_finish(fig, out / f"{stem}_errors.png"))
+    paths.append(finish(fig, axes, f"tracking errors  {title}", out / f"{stem}_errors.png"))
 
     fig, axes = plt.subplots(4, 1, figsize=FIG_SIZE_IN, sharex=True)
     for c, s in series.items():
@@ -316,21 +301,13 @@ def plot_overlay(flights: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: st
     axes[0].set_ylabel("F (N)")
     for i, name in enumerate(("tau1 roll", "tau2 pitch", "tau3 yaw")):
         axes[i + 1].set_ylabel(f"{name} (N m)")
-    for ax in axes:
-        mark(ax)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper right")
-    axes[-1].set_xlabel("mission time (s)")
-    fig.suptitle(f"control inputs  {title}", fontsize=10)
-    fig.tight_layout()
-    paths.append(_finish(fig, out / f"{stem}_inputs.png"))
+    paths.append(finish(fig, axes.reshape(-1, 1), f"control inputs  {title}",
+                        out / f"{stem}_inputs.png", legend_size=8))
     return paths
 
 
 def plot_experiment(res: Any, out_dir: str | Path) -> list[Path]:
     """Every flight's figures and, for Case III, the overlays (`experiment ... --plots`)."""
-    from ude_offboard.experiments import read_records
-
     _pyplot()
     out = Path(out_dir)
     paths: list[Path] = []
@@ -339,7 +316,7 @@ def plot_experiment(res: Any, out_dir: str | Path) -> list[Path]:
         paths += plot_log(info["log"], out)
         if res.case == "case3":
             by_scenario.setdefault(info["scenario"], {})[info["controller"]] = \
-                read_records(info["log"])
+                read_log(str(info["log"])).state_records()
     for sc, flights in by_scenario.items():
         per = res.metrics.get("per_flight", {}).get(f"ude_{sc}", {})
         step = per.get("step_t_mission_s") if sc.endswith("coin_step") else None

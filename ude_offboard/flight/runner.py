@@ -1,4 +1,4 @@
-"""The one place that wires link + control + log into the control loop.
+"""The control loop: one control step per telemetry tick, and `fly()` around it.
 
 One control step per telemetry tick (200 Hz on the Mambo): the session assembles a
 `TelemetrySample` from the vehicle's messages, the mission gives the reference at the
@@ -9,10 +9,11 @@ poses and the session's events go to the MCAP log.
 Time: the mission clock is the vehicle's clock (`TelemetrySample.t_s`) from the moment
 the session became ACTIVE (armed and in OFFBOARD): references never depend on the wall
 clock. Wall time (`time.monotonic`) only drives the session's heartbeats, retries and
-staleness checks. The cascade is reset when the session becomes ACTIVE, so nothing
+staleness checks, unless the session runs on the vehicle's clock (`SessionClock.VEHICLE`,
+lockstep simulation). The cascade is reset when the session becomes ACTIVE, so nothing
 integrates while the vehicle sits on the ground.
 
-`/ude/state` records (one per control step; report.py reads them):
+`/ude/state` records (one per control step; analysis/report.py reads them):
   t_s, t_mission_s, active, stage, stage_name, valid, sent, latency_s (receive of the
   tick-completing frame to send of the setpoint), pos_ned_m, vel_ned_m_s, q_wxyz,
   omega_frd_rad_s, accel_frd_m_s2, pos_ref_ned_m, vel_ref_ned_m_s, yaw_ref_rad,
@@ -22,104 +23,45 @@ integrates while the vehicle sits on the ground.
 from __future__ import annotations
 
 import math
-import sys
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
+from enum import StrEnum
 from typing import Any
 
-from ude_offboard import __version__
-from ude_offboard.config import load_params
-from ude_offboard.control import Cascade, Command, Measurement, Reference
-from ude_offboard.control.missions import CsvTrajectory, Hover, Lissajous, Mission
-from ude_offboard.control.params import ControllerParams, params_to_dict
-from ude_offboard.control.sequence import FlightPlan
-from ude_offboard.errors import ConfigError
+from ude_offboard.config import resolve_params
+from ude_offboard.control import Cascade, Command, Measurement
+from ude_offboard.control.params import ControllerParams
+from ude_offboard.flight.spec import (
+    FlightSpec,
+    build_mission,
+    control_step,
+    log_metadata,
+    mission_origin,
+    start_mission,
+)
+from ude_offboard.flight.verdict import (
+    GROUND_CONTACT_EVENT,
+    VERDICT_EVENT,
+    Verdict,
+    VerdictRules,
+    VerdictTracker,
+)
 from ude_offboard.link import Link, OffboardSession, SessionConfig, get_profile
+from ude_offboard.link.session import EventKind
+from ude_offboard.link.signing import fingerprint, read_signing_key
 from ude_offboard.log import FlightLogWriter
-from ude_offboard.paths import default_config_path
 
-MISSIONS = ("hover", "lissajous", "toss", "trajectory")
-LOCKSTEP_STALE_S = 0.5  # wall-clock staleness bound against a lockstep simulated vehicle
 SILENT_LINK_S = 10.0  # the link went silent for this long (wall clock): give up
 MAX_CLOCK_LEAP_S = 5.0  # a vehicle timestamp further ahead than this is not believed
+STOP_HANDSHAKE_S = 2.0  # after Ctrl-C: how long to finish the stop handshake
 
 
-@dataclass(frozen=True)
-class FlightSpec:
-    """What to fly and how: everything the CLI's flight options resolve to."""
-
-    connect: str
-    output: str = "actuator"
-    mission: str = "lissajous"
-    trajectory_csv: str | None = None
-    duration_s: float = 60.0
-    config_path: str | None = None
-    preset: str = "default"
-    controller: str | None = None
-    profile: str = "px4"
-    log_path: str | None = None
-    rate_hz: float = 200.0
-    stale_s: float = 0.1
-    setup_timeout_s: float = 30.0
-    arm_order: str | None = None  # None: the profile's ("mode_then_arm" for PX4)
-
-    def __post_init__(self) -> None:
-        if self.output not in ("attitude", "actuator"):
-            raise ConfigError("output", "attitude or actuator", self.output)
-        if self.mission not in MISSIONS:
-            raise ConfigError("mission", " | ".join(MISSIONS), self.mission)
-        if self.mission == "trajectory" and not self.trajectory_csv:
-            raise ConfigError("trajectory", "a CSV file for --mission trajectory", None)
-        for key, value in (("duration", self.duration_s), ("setup-timeout", self.setup_timeout_s)):
-            if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
-                raise ConfigError(key, "a number of seconds > 0", value)
-
-
-def build_mission(spec: FlightSpec, params: ControllerParams, csv_text: str | None = None
-                  ) -> tuple[Mission, float]:
-    """The mission and the total plan time to fly (take-off and ramp included).
-
-    `csv_text` is the trajectory file's content when it is already at hand (replay keeps
-    it in the log's metadata); otherwise the file named in the spec is read."""
-    if spec.mission == "toss":
-        from ude_offboard.control.toss_recovery import TossRecovery
-
-        return TossRecovery(params.toss, params.vehicle), spec.duration_s
-    if spec.mission == "hover":
-        plan = FlightPlan(Hover((0.0, 0.0, -1.0)), ramp_s=0.0)
-    elif spec.mission == "lissajous":
-        plan = FlightPlan(Lissajous())
-    else:
-        path = Path(spec.trajectory_csv or "")
-        text = csv_text if csv_text is not None else read_trajectory(path)
-        plan = FlightPlan(CsvTrajectory.from_text(text, source=str(path)), ramp_s=0.0)
-    return plan, plan.mission_start_s + spec.duration_s
-
-
-def read_trajectory(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError("trajectory", "a readable CSV file", f"{path}: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise ConfigError("trajectory", "a UTF-8 text CSV file", f"{path}: binary data") from None
-
-
-def control_step(mission: Mission, cascade: Cascade, t_m: float, dt_s: float,
-                 meas: Measurement) -> tuple[Reference, Command]:
-    """One controlled step: the mission's reference at mission time t_m, then the cascade
-    (the runner and replay --rerun share it, so a rerun is the same computation)."""
-    ref = mission.reference(t_m, meas)
-    if getattr(mission, "motors_enabled", True):
-        return ref, cascade.update(dt_s, meas, ref)
-    # Waiting for the launch (toss stage 1): motors off, nothing integrates; the first
-    # controlled step starts the reference model at the measured attitude.
-    cascade.reset()
-    return ref, Command(thrust_n=0.0, q_ref_wxyz=meas.q_wxyz, valid=True)
+class SessionClock(StrEnum):
+    WALL = "wall"  # real vehicles: the session's timeouts run on the wall clock
+    VEHICLE = "vehicle"  # lockstep simulation: the latest vehicle time received
 
 
 @dataclass
@@ -134,6 +76,11 @@ class FlightResult:
     completed: bool = False
     stopped_cleanly: bool = False  # the session ended STOPPED (not fail-stopped)
     reason: str = ""
+    verdict: Verdict | None = None  # set when run() returns
+
+    @property
+    def passed(self) -> bool:
+        return self.verdict is not None and self.verdict.passed
 
 
 class Runner:
@@ -142,10 +89,12 @@ class Runner:
     def __init__(self, spec: FlightSpec, params: ControllerParams, link: Link,
                  log: FlightLogWriter | None = None,
                  status: Callable[[str], None] | None = None,
-                 session_clock: str = "wall") -> None:
-        if session_clock not in ("wall", "vehicle"):
-            raise ConfigError("session_clock", "wall or vehicle", session_clock)
-        self.session_clock = session_clock
+                 session_clock: SessionClock = SessionClock.WALL,
+                 external_events: Callable[[], list[tuple[float, str, str]]] | None = None
+                 ) -> None:
+        self.session_clock = SessionClock(session_clock)
+        # Events seen outside the link, polled every loop (the simulated vehicle's touchdowns).
+        self.external_events = external_events
         self._vehicle_t_s = 0.0
         self.spec = spec
         self.params = params
@@ -157,31 +106,90 @@ class Runner:
         self.session = OffboardSession(
             get_profile(spec.profile), params.vehicle,
             SessionConfig(output=spec.output, rate_hz=spec.rate_hz, stale_s=spec.stale_s,
-                          arm_order=spec.arm_order),
+                          min_rate_hz=spec.min_rate_hz, max_rtt_s=spec.max_rtt_s,
+                          arm_order=spec.arm_order, target_system=spec.vehicle_sysid),
         )
         self.stop_requested = threading.Event()
         self.result = FlightResult(log_path=spec.log_path)
         self._rx_ns: dict[int, int] = {}
         self._t_active: float | None = None
+        self._t_last_step = 0.0
         self._last_status = 0.0
         self._sent_times: deque[float] = deque(maxlen=400)
+        self.verdict = VerdictTracker(VerdictRules(max_error_m=spec.max_error_m))
+        self._log_base_ns = time.time_ns()
         link.hook = self._on_frame
+        link.clock_ns = self.log_time_ns
 
     # -- logging -------------------------------------------------------------------
+    def log_time_ns(self) -> int:
+        """The log's clock: wall time against real vehicles; in lockstep simulation the
+        vehicle's time (from the wall time at the start), so a log's time span is the
+        simulated flight's, however fast it ran."""
+        if self.session_clock == SessionClock.VEHICLE:
+            return self._log_base_ns + round(self._vehicle_t_s * 1e9)
+        return time.time_ns()
+
     def _on_frame(self, direction: str, t_ns: int, raw: bytes, msg: Any) -> None:
         if direction == "rx" and msg is not None:
-            self._rx_ns[id(msg)] = t_ns
+            self._rx_ns[id(msg)] = time.time_ns()  # for the receive-to-send latency
         if self.log is not None:
             self.log.write_frame(direction, t_ns, raw, msg)
 
     def _events(self) -> None:
         for ev in self.session.pop_events():
-            rec = {"t_s": ev.t_s, "kind": ev.kind, "text": ev.text}
-            self.result.events.append(rec)
-            if self.log is not None:
-                self.log.write_event(time.time_ns(), ev.kind, ev.text, t_s=ev.t_s)
-            if self.status is not None:
-                self.status(f"[{ev.kind}] {ev.text}")
+            self._event(ev.t_s, ev.kind, ev.text)
+
+    def _event(self, t_s: float, kind: str, text: str) -> None:
+        rec = {"t_s": t_s, "kind": kind, "text": text}
+        self.result.events.append(rec)
+        self.verdict.on_event(rec, active=self._t_active is not None)
+        if self.log is not None:
+            self.log.write_event(self.log_time_ns(), kind, text, t_s=t_s)
+        if self.status is not None:
+            self.status(f"[{kind}] {text}")
+
+    def _lock_peer(self, heartbeat: Any, now: float) -> None:
+        """The vehicle is found: from now on only its address is heard and written to."""
+        addr = self.link.source_address(heartbeat)
+        if addr is not None:
+            self.link.lock_peer(addr)
+            self._event(now, EventKind.VEHICLE, f"locked to the vehicle at {addr[0]}:{addr[1]}")
+
+    def _link_summary(self) -> None:
+        c = self.link.counters
+        s = self.session
+        steps = self.result.active_steps
+        span = (self._t_last_step - self._t_active) if self._t_active is not None else 0.0
+        rate = f"{(steps - 1) / span:.1f} Hz" if steps > 1 and span > 0 else "-"
+        sg = self.link.signing_counters
+        signing = (f"; signing: {sg['good']} good, {sg['bad_signature']} bad signatures, "
+                   f"{sg['rejected']} unsigned or replayed rejected") if self.link.signed else ""
+        self._event(self._vehicle_t_s, EventKind.TELEMETRY,
+                    f"control loop: {steps} controlled steps at {rate} (vehicle time); "
+                    f"dropped {c.rx_foreign} datagrams from other addresses, ignored "
+                    f"{s.ignored_messages} messages from other systems, {c.rx_bad} bad frames"
+                    + (f"; last round trip {s.rtt_s * 1e3:.1f} ms" if s.rtt_s is not None
+                       else "; no TIMESYNC answer") + signing)
+
+    def report_ground_contact(self, t_s: float, text: str) -> None:
+        """A touchdown seen from outside the link (the simulated vehicle's own physics)."""
+        self._event(t_s, GROUND_CONTACT_EVENT, text)
+
+    def finish(self) -> FlightResult:
+        """The verdict, into the result and the log (an event and a metadata record)."""
+        self._link_summary()
+        if self.session.landing_unconfirmed:
+            self.verdict.fail(f"landing not confirmed: {self.session.landing_unconfirmed}")
+        res = self.result
+        finished = res.completed or (self.stop_requested.is_set() and res.stopped_cleanly
+                                     and res.reason in ("stopped", "interrupted"))
+        v = self.verdict.verdict(finished, why_not=res.reason or "the flight did not finish")
+        res.verdict = v
+        self._event(self._vehicle_t_s, VERDICT_EVENT, v.line())
+        if self.log is not None:
+            self.log.write_json_metadata(VERDICT_EVENT, v.as_dict())
+        return res
 
     # -- the loop ------------------------------------------------------------------
     def run(self) -> FlightResult:
@@ -206,13 +214,22 @@ class Runner:
             for msg in msgs:
                 self._advance_vehicle_clock(msg)
                 now = self._now(wall)
+                known = self.session.vehicle_id is not None
                 sample = self.session.on_message(msg, now)
+                if not known and self.session.vehicle_id is not None:
+                    self._lock_peer(msg, now)
                 if sample is not None:
                     self._step(sample, msg, now)
+                if self.session.done:
+                    break  # what came after the end is not part of the flight
             if self.session.vehicle_id is not None:
                 self.result.vehicle_seen = True
             self._send(self.session.tick(self._now(time.monotonic())))
             self._events()
+            if self.external_events is not None:
+                for t_s, kind, text in self.external_events():
+                    if not self.stop_requested.is_set():  # a landing after the stop is planned
+                        self._event(t_s, kind, text)
             self._rx_ns.clear()
             if self.session.done:
                 break
@@ -232,10 +249,10 @@ class Runner:
         self.result.stopped_cleanly = self.session.failure is None and self.session.done
         if self.session.failure and not self.result.reason:
             self.result.reason = f"fail-stop: {self.session.failure}"
-        return self.result
+        return self.finish()
 
     def _now(self, wall: float) -> float:
-        return self._vehicle_t_s if self.session_clock == "vehicle" else wall
+        return self._vehicle_t_s if self.session_clock == SessionClock.VEHICLE else wall
 
     def _advance_vehicle_clock(self, msg: Any) -> None:
         t_ms = getattr(msg, "time_boot_ms", None)
@@ -267,12 +284,14 @@ class Runner:
         if session.active and self._t_active is None:
             self._t_active = sample.t_s
             self.cascade.reset()
+            start_mission(self.spec, self.mission, meas, session.airborne)
         active = session.active and self._t_active is not None
         t_m = sample.t_s - self._t_active if active else 0.0
         ref = None
         if active:
             ref, cmd = control_step(self.mission, self.cascade, t_m, sample.dt_s, meas)
             self.result.active_steps += 1
+            self._t_last_step = sample.t_s
             if not cmd.valid:
                 self.result.invalid_steps += 1
         else:
@@ -286,6 +305,14 @@ class Runner:
         latency = (sent_ns - rx_ns) * 1e-9 if (out and rx_ns is not None) else math.nan
         if out:
             self._sent_times.append(sample.t_s)
+        fence = self.params.geofence
+        if active and fence is not None and not self.stop_requested.is_set():
+            o, p = mission_origin(self.mission), meas.pos_ned_m
+            why = fence.breach((p[0] - o[0], p[1] - o[1], p[2] - o[2]))
+            if why is not None:
+                self.result.reason = f"geofence: {why}"
+                self.stop_requested.set()
+                self._send(self.session.abort(now, f"geofence breach: {why}"))
         if active and not self.stop_requested.is_set() and t_m >= self.plan_s:
             self.result.completed = True
             self.result.reason = "mission complete"
@@ -295,16 +322,14 @@ class Runner:
 
     def _log_step(self, sample: Any, meas: Measurement, ref: Any, cmd: Command, active: bool,
                   t_m: float, sent: bool, latency: float) -> None:
-        if self.log is None:
-            return
         st = self.cascade.state
         pos_ref = ref.pos_ned_m if ref is not None else meas.pos_ned_m
         rec = {
             "t_s": sample.t_s,
             "t_mission_s": t_m,
             "active": active,
-            "stage": getattr(self.mission, "stage", 0) if active else -1,
-            "stage_name": getattr(self.mission, "stage_name", "") if active else "setup",
+            "stage": self.mission.stage if active else -1,
+            "stage_name": self.mission.stage_name if active else "setup",
             "valid": cmd.valid,
             "sent": sent,
             "latency_s": latency,
@@ -317,18 +342,22 @@ class Runner:
             "vel_ref_ned_m_s": list(ref.vel_ned_m_s) if ref is not None else [0.0, 0.0, 0.0],
             "yaw_ref_rad": ref.yaw_rad if ref is not None else 0.0,
             "q_r_wxyz": list(st.q_r_wxyz),
-            "q_m_wxyz": list(cmd.q_ref_wxyz),
-            "omega_m_frd_rad_s": list(cmd.omega_ref_frd_rad_s),
+            "q_m_wxyz": list(cmd.q_m_wxyz),
+            "omega_m_frd_rad_s": list(cmd.omega_m_frd_rad_s),
             "thrust_n": cmd.thrust_n,
             "torque_frd_nm": list(cmd.torque_frd_nm),
             "controller": st.as_dict(),
+            "landed_state": self.session.vehicle_landed_state,  # MAV_LANDED_STATE, 0: unknown
         }
-        t_ns = time.time_ns()
+        self.verdict.on_record(rec)
+        if self.log is None:
+            return
+        t_ns = self.log_time_ns()
         pub = round(sample.t_s * 1e9)
         self.log.write_state(t_ns, rec, publish_time_ns=pub)
         self.log.write_pose(t_ns, "actual", meas.pos_ned_m, meas.q_wxyz)
         if active:
-            self.log.write_pose(t_ns, "reference", pos_ref, cmd.q_ref_wxyz)
+            self.log.write_pose(t_ns, "reference", pos_ref, cmd.q_m_wxyz)
 
     def _print_status(self, sample: Any, meas: Measurement, ref: Any, active: bool,
                       now: float) -> None:
@@ -341,7 +370,7 @@ class Runner:
             err = f"|e| {math.sqrt(sum(x * x for x in e)) * 1000:7.1f} mm"
         else:
             err = "|e|       - mm"
-        stage = getattr(self.mission, "stage_name", "") if active else self.session.state.name
+        stage = self.mission.stage_name if active else self.session.state.name
         rate = 0.0
         recent = [t for t in self._sent_times if t > sample.t_s - 1.0]
         if len(recent) > 1:
@@ -349,41 +378,33 @@ class Runner:
         self.status(f"t {sample.t_s:7.2f} s  stage {stage:<10} {err}  setpoints {rate:5.1f} Hz")
 
 
-def resolve_params(config_path: str | None, preset: str, controller: str | None
-                   ) -> ControllerParams:
-    return load_params(config_path or default_config_path(), preset=preset, controller=controller)
-
-
-def log_metadata(spec: FlightSpec, params: ControllerParams, extra: dict | None = None
-                 ) -> dict[str, Any]:
-    return {
-        "config": params_to_dict(params),
-        "flight": {k: v for k, v in spec.__dict__.items()},
-        "software": {"package": "ude-offboard", "version": __version__,
-                     "command_line": " ".join(sys.argv)},
-        **(extra or {}),
-    }
-
-
 def fly(spec: FlightSpec, params: ControllerParams | None = None,
         status: Callable[[str], None] | None = None, extra_metadata: dict | None = None,
         stop_event: threading.Event | None = None,
         on_link_open: Callable[[Link], None] | None = None,
-        session_clock: str = "wall") -> FlightResult:
+        session_clock: SessionClock = SessionClock.WALL,
+        external_events: Callable[[], list[tuple[float, str, str]]] | None = None
+        ) -> FlightResult:
     """Open the link and the log, fly the mission, close both (also on Ctrl-C).
 
     `on_link_open` runs once the link is listening (the demo starts its vehicle there)."""
     params = params or resolve_params(spec.config_path, spec.preset, spec.controller)
     build_mission(spec, params)  # a bad mission fails here, before any log is (over)written
+    key = read_signing_key(spec.signing_key_file) if spec.signing_key_file else None
+    extra = dict(extra_metadata or {})
+    # The log says whether the flight was signed and by which key (a fingerprint), never
+    # the key itself.
+    extra["signing"] = {"signed": key is not None,
+                        "key_fingerprint": fingerprint(key) if key else None}
     log = None
     if spec.log_path:
-        meta = log_metadata(spec, params, extra_metadata)
-        if spec.mission == "trajectory":
-            meta["trajectory"] = read_trajectory(Path(spec.trajectory_csv or ""))
-        log = FlightLogWriter(spec.log_path, json_metadata=meta)
+        log = FlightLogWriter(spec.log_path, json_metadata=log_metadata(spec, params, extra))
     try:
         with Link(spec.connect) as link:
-            runner = Runner(spec, params, link, log, status, session_clock=session_clock)
+            if key is not None:
+                link.setup_signing(key)
+            runner = Runner(spec, params, link, log, status, session_clock=session_clock,
+                            external_events=external_events)
             if on_link_open is not None:
                 on_link_open(link)
             if stop_event is not None:
@@ -395,135 +416,14 @@ def fly(spec: FlightSpec, params: ControllerParams | None = None,
                 runner.stop_requested.set()
                 runner.result.reason = "interrupted"
                 # Finish the stop handshake (offboard stopped) briefly, then close the log.
-                deadline = time.monotonic() + 2.0
+                deadline = time.monotonic() + STOP_HANDSHAKE_S
                 while not runner.session.done and time.monotonic() < deadline:
                     for m in link.recv(timeout_s=0.02):
                         runner.session.on_message(m, time.monotonic())
                     runner._send(runner.session.tick(time.monotonic()))
-                return runner.result
+                runner.result.stopped_cleanly = runner.session.failure is None \
+                    and runner.session.done
+                return runner.finish()
     finally:
         if log is not None:
             log.close()
-
-
-def _free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def spec_from_args(args: Any, connect: str) -> FlightSpec:
-    return FlightSpec(
-        connect=connect, output=args.output, mission=args.mission,
-        trajectory_csv=args.trajectory, duration_s=args.duration, config_path=args.config,
-        preset=args.preset, controller=args.controller,
-        profile=getattr(args, "profile", "px4"), log_path=args.log,
-        arm_order=getattr(args, "arm_order", None),
-        setup_timeout_s=getattr(args, "setup_timeout", 30.0),
-    )
-
-
-def fly_simulated(spec_args: dict[str, Any], scenario: Any, seed: int = 0,
-                  lockstep: bool = True, status: Callable[[str], None] | None = None,
-                  params: ControllerParams | None = None,
-                  extra_metadata: dict[str, Any] | None = None) -> FlightResult:
-    """Fly against the bundled simulated vehicle on loopback UDP (the vehicle in a thread).
-
-    `spec_args` are FlightSpec fields other than `connect`; `scenario` is a bundled
-    scenario's name, a TOML path or a sim_vehicle.scenario.Scenario."""
-    from sim_vehicle.endpoint import SimVehicle
-    from ude_offboard.paths import scenario_path
-
-    port = _free_udp_port()
-    if lockstep:
-        # The vehicle's clock waits for our setpoints, so a stall of this process (a busy
-        # machine) is not a dead link: loosen the wall-clock staleness bound and let the
-        # vehicle wait as long before it advances on its own.
-        spec_args = {"stale_s": LOCKSTEP_STALE_S, **spec_args}
-    spec = FlightSpec(connect=f"udpin:127.0.0.1:{port}", **spec_args)
-    params = params or resolve_params(spec.config_path, spec.preset, spec.controller)
-    sim_holder: list[Any] = []
-
-    def start_vehicle(_: Link) -> None:
-        sc = str(scenario_path(scenario)) if isinstance(scenario, str) else scenario
-        sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=sc,
-                         vehicle=params.vehicle, lockstep=lockstep, seed=seed,
-                         lockstep_timeout_s=LOCKSTEP_STALE_S)
-        sim.start()
-        sim_holder.append(sim)
-
-    described = scenario if isinstance(scenario, str) else scenario.as_dict()
-    # In lockstep the session runs on the vehicle's clock: a seed then fixes the whole
-    # flight, whatever the machine's speed (set-up, activation time, every command).
-    clock = "vehicle" if lockstep else "wall"
-    extra = {"simulation": {"scenario": described, "seed": seed, "lockstep": lockstep,
-                            "session_clock": clock}, **(extra_metadata or {})}
-    try:
-        return fly(spec, params, status=status, extra_metadata=extra,
-                   on_link_open=start_vehicle, session_clock=clock)
-    finally:
-        for sim in sim_holder:
-            sim.stop()
-
-
-def demo_main(args: Any) -> int:
-    from ude_offboard.report import format_report
-    from ude_offboard.report_cli import report_from_log
-
-    log_path = args.log or "demo.mcap"
-    spec = spec_from_args(args, "")
-    spec_args = {k: v for k, v in spec.__dict__.items() if k not in ("connect", "stale_s")}
-    spec_args["log_path"] = log_path
-    scenario = args.scenario or "case2_wind"
-    mode = "realtime" if args.realtime else "lockstep"
-    print(f"demo: {spec.mission} mission, {spec.output} output, scenario {scenario}, "
-          f"{mode} clock, logging to {log_path}")
-    t0 = time.monotonic()
-    res = fly_simulated(spec_args, scenario, seed=args.seed, lockstep=not args.realtime,
-                        status=print)
-    wall = time.monotonic() - t0
-    print(f"flight finished: {res.reason} ({res.active_steps} controlled steps, "
-          f"{wall:.1f} s wall)")
-    rep = report_from_log(log_path)
-    print(format_report(rep))
-    return 0 if res.completed and rep.samples > 0 else 1
-
-
-def fly_main(args: Any) -> int:
-    """`ude-offboard fly`: Ctrl-C (or SIGTERM) stops cleanly: streaming stops, the vehicle is
-    told to land, the log is finished; that counts as success (exit 0) once the vehicle
-    acknowledged the stop."""
-    import signal
-
-    spec = spec_from_args(args, args.connect)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: Any) -> None:
-        stop.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, on_signal)
-
-    live = sys.stdout.isatty()
-
-    def status(line: str) -> None:
-        # On a terminal the periodic status rewrites one line; events get lines of their own.
-        if live and not line.startswith("["):
-            print("\r" + line.ljust(100), end="", flush=True)
-        else:
-            print(("\n" if live else "") + line, flush=True)
-
-    res = fly(spec, status=status, stop_event=stop)
-    if live:
-        print()
-    print(f"flight finished: {res.reason}", flush=True)
-    if not res.vehicle_seen:
-        return 3  # a link error: nothing usable ever came from the vehicle
-    if spec.log_path:
-        from ude_offboard.report import format_report
-        from ude_offboard.report_cli import report_from_log
-
-        print(format_report(report_from_log(spec.log_path)))
-    return 0 if res.completed or (stop.is_set() and res.stopped_cleanly) else 1

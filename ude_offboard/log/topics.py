@@ -1,0 +1,19 @@
+"""The MCAP log's topic and metadata names, once (docs/design.md §6)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+Direction = Literal["rx", "tx"]  # received from the vehicle / sent by the companion
+
+RAW_TOPIC: dict[str, str] = {"rx": "/mavlink/raw/rx", "tx": "/mavlink/raw/tx"}  # exact frames
+STATE_TOPIC = "/ude/state"  # one controller record per control step
+EVENTS_TOPIC = "/ude/events"  # the session's events
+POSE_TOPIC: dict[str, str] = {"actual": "/pose/actual", "reference": "/pose/reference"}
+TF_TOPIC = "/tf"  # ENU world -> NED
+TOOL_METADATA = "ude_offboard"  # the metadata record naming the writer and its dialect
+
+
+def decoded_topic(direction: Direction, name: str) -> str:
+    """Topic of the decoded messages of one MAVLink message type."""
+    return f"/mavlink/{direction}/{name}"
