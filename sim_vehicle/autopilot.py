@@ -39,14 +39,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from sim_vehicle.autopilot_params import (
-    LOOPS_PX4,
-    OBL_DISARM,
-    OBL_HOLD,
-    loops_of,
-    param_specs,
-    with_loops,
-)
+from sim_vehicle.autopilot_params import LOOPS_PX4, OBL_DISARM, OBL_HOLD, vehicle_specs
 from sim_vehicle.flight_stack import (
     MAMBO,
     RATES_SEPARATE,
@@ -165,8 +158,7 @@ class Autopilot:
         self.armed = False  # before the overrides: the safety parameters check it
         # The onboard loops: the Mambo's own, or PX4 v1.16's for every other vehicle
         # (autopilot_params.OWN_LOOPS), each with its parameter set.
-        self.loops = loops_of(self.vehicle)
-        self.specs = with_loops(param_specs(self.vehicle, stack), self.vehicle, self.loops)
+        self.loops, self.specs = vehicle_specs(self.vehicle, stack)
         self.params: dict[str, float] = {k: float(s.default) for k, s in self.specs.items()}
         self.events = Events()
         self.att: AttitudeControl | Px4AttitudeStack

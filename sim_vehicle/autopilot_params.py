@@ -115,6 +115,13 @@ def with_loops(specs: dict[str, ParamSpec], vehicle: VehicleParams,
     return out
 
 
+def vehicle_specs(vehicle: VehicleParams, stack: FlightStack = MAMBO
+                  ) -> tuple[str, dict[str, ParamSpec]]:
+    """The loops `vehicle` flies and its whole parameter set for protocol stack `stack`."""
+    loops = loops_of(vehicle)
+    return loops, with_loops(param_specs(vehicle, stack), vehicle, loops)
+
+
 def px4_loop_specs(vehicle: VehicleParams) -> dict[str, ParamSpec]:
     """PX4 v1.16's parameters of its loops: defaults and ranges of mc_att_control_params,
     mc_rate_control_params, mc_pos_control's multicopter_*_params, the sensors module's

@@ -1,6 +1,6 @@
 """What a flight stack's estimator gets wrong: the errors of the position, velocity and
 attitude estimate the vehicle flies on and reports (`[sensors] estimator = "gps_ekf"` of a
-scenario; docs/px4-compat.md §13).
+scenario; docs/px4-compat.md §12.5).
 
 The model is not a filter: it draws the estimate's error directly, seeded, as
 

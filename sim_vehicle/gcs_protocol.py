@@ -265,7 +265,9 @@ class GcsProtocol:
             return
         if m.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self._counters["commands"] += 1
-            self._ap.set_mode(t_us * 1e-6, *ap.decode_custom_mode(m.custom_mode))
+            if self._ap.set_mode(t_us * 1e-6, *ap.decode_custom_mode(m.custom_mode)) \
+                    == ap.DENIED:  # no ack to carry it: counted
+                self._counters["commands_denied"] += 1
 
     def on_heartbeat(self, m: Message, t_us: int) -> None:
         """A peer's heartbeat: nothing to answer (handled, so not counted as ignored)."""

@@ -1,5 +1,5 @@
 """PX4 v1.16's multicopter attitude loop (mc_att_control), and the attitude-plus-rate stack
-the autopilot flies with the PX4 personality (docs/px4-compat.md §12).
+the autopilot flies for every vehicle but the Mambo (docs/px4-compat.md §12).
 
 Written from a reading of `src/modules/mc_att_control/AttitudeControl/AttitudeControl.cpp`
 (v1.16; no code copied). The law, with q the estimated attitude and q_d the setpoint:

@@ -70,6 +70,9 @@ DEFAULT_INTERVALS_US: dict[int, int | None] = {
     mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: 20_000,
     mavlink2.MAVLINK_MSG_ID_HOME_POSITION: 2_000_000,
     mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 200_000,
+    # The simulator's truth, as PX4 SITL's HIL_STATE_QUATERNION stream (its *_groundtruth
+    # topics): off unless asked, for logs that compare the estimate with the truth.
+    mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: 0,
     HIGHRES_IMU: None,
     LOCAL_POSITION_NED: None,
     ATTITUDE_QUATERNION: None,
@@ -200,6 +203,7 @@ class Telemetry:
             mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self.autopilot_version,
             mavlink2.MAVLINK_MSG_ID_HOME_POSITION: self.home_position,
             mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
+            mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: self.hil_state_quaternion,
         }
 
     def message(self, mid: int, t_us: int) -> Message | None:
@@ -308,6 +312,23 @@ class Telemetry:
 
     def extended_sys_state(self, t_us: int) -> Message:
         return mavlink2.MAVLink_extended_sys_state_message(0, self._ap.landed_state)
+
+    def hil_state_quaternion(self, t_us: int) -> Message:
+        """The truth (not the estimate the other messages carry): attitude, body rates,
+        position from the origin, velocity (cm/s), specific force (mG)."""
+        p = self._plant
+        tr = p.truth
+        lat, lon = _latlon(tr.pos_ned_m[0], tr.pos_ned_m[1])
+        a = qm.rotate_inverse(tr.q_wxyz, p.acceleration_ned())
+        g = p.vehicle.gravity_m_s2
+        f = qm.rotate_inverse(tr.q_wxyz, (0.0, 0.0, -g))
+        mg = [max(-32767, min(32767, round((a[i] + f[i]) / 9.80665 * 1000))) for i in range(3)]
+        cm = [max(-32767, min(32767, round(v * 100))) for v in tr.vel_ned_m_s]
+        w = tr.omega_frd_rad_s
+        return mavlink2.MAVLink_hil_state_quaternion_message(
+            t_us, tr.q_wxyz, w[0], w[1], w[2], lat, lon,
+            round((ORIGIN_ALT_M - tr.pos_ned_m[2]) * 1000), cm[0], cm[1], cm[2], 0, 0,
+            mg[0], mg[1], mg[2])
 
     def autopilot_version(self, t_us: int) -> Message:
         return mavlink2.MAVLink_autopilot_version_message(

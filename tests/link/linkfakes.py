@@ -59,6 +59,7 @@ class FakeVehicle:
     dt_s: float = 0.005
     armed: bool = False
     land_duration_s: float = 0.5  # LAND to disarm (None: never disarms)
+    version: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION's; None: unsupported
     land_started_s: float | None = None
     custom_mode: int = -1
     t_ms: int = 1000
@@ -151,6 +152,13 @@ class FakeVehicle:
             if result == accepted and self.apply_arm:
                 self.armed = msg.param1 == 1.0
             return self._ack(c, result)
+        if c == mavlink.MAV_CMD_REQUEST_MESSAGE and self.version is not None and \
+                int(msg.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            major, minor, patch = self.version
+            version = self.wire(mavlink.MAVLink_autopilot_version_message(
+                0, (major << 24) | (minor << 16) | (patch << 8) | 255, 0, 0, 0, [0] * 8,
+                [0] * 8, [0] * 8, 0, 0, 0))
+            return [*self._ack(c, accepted), version]
         if c == mavlink.MAV_CMD_NAV_LAND:
             self.custom_mode = PX4_AUTO_LAND if self.flavour == "px4" else AP_LAND
             self.land_started_s = now_s

@@ -47,7 +47,9 @@ def test_attitude_target_round_trip(profile):
     back = over_wire(msg)
     assert back.get_type() == "SET_ATTITUDE_TARGET"
     assert (back.time_boot_ms, back.target_system, back.target_component) == (123456, 7, 3)
-    assert back.type_mask == 0  # attitude + body rates + thrust all used
+    # PX4 v1.16 treats the rates as a competing setpoint: attitude + thrust only there;
+    # ArduPilot uses them as feed-forward: attitude + body rates + thrust.
+    assert back.type_mask == (0x07 if profile is PX4 else 0)
     d = codec.decode_setpoint(back, VEHICLE)
     assert d.valid
     assert d.thrust_n == pytest.approx(c.thrust_n, rel=F32)

@@ -33,7 +33,9 @@ VEHICLE = bundled_params().vehicle
 S = SessionState
 CMD_MODE = mavlink.MAV_CMD_DO_SET_MODE
 CMD_ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+CMD_REQUEST = mavlink.MAV_CMD_REQUEST_MESSAGE
 CMD_INTERVAL = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+CONFIGURE_COMMANDS = (CMD_INTERVAL, CMD_REQUEST)  # the version request and the rates
 CMD_LAND = mavlink.MAV_CMD_NAV_LAND
 
 
@@ -176,7 +178,8 @@ def test_prestream_counts_vehicle_time_too():
 def test_mode_then_arm_order_and_heartbeat_confirmation():
     h = make()
     activate(h)
-    cmds = [(t, m.command) for t, m in h.sent_of("COMMAND_LONG") if m.command != CMD_INTERVAL]
+    cmds = [(t, m.command) for t, m in h.sent_of("COMMAND_LONG")
+            if m.command not in CONFIGURE_COMMANDS]
     assert [c for _, c in cmds] == [CMD_MODE, CMD_ARM]
     mode = h.sent_of("COMMAND_LONG", CMD_MODE)[0][1]
     assert (mode.param1, mode.param2, mode.param3) == (1.0, 6.0, 0.0)
@@ -188,7 +191,7 @@ def test_mode_then_arm_order_and_heartbeat_confirmation():
 def test_arm_then_mode_order():
     h = make(arm_order="arm_then_mode")
     activate(h)
-    cmds = [m.command for _, m in h.sent_of("COMMAND_LONG") if m.command != CMD_INTERVAL]
+    cmds = [m.command for _, m in h.sent_of("COMMAND_LONG") if m.command not in CONFIGURE_COMMANDS]
     assert cmds == [CMD_ARM, CMD_MODE]
     assert states(h)[-3:] == ["ARMING", "REQUEST_MODE", "ACTIVE"]
 
@@ -533,3 +536,25 @@ def test_in_progress_waits_without_resending():
     activate(h)
     assert len(h.sent_of("COMMAND_LONG", CMD_MODE)) == 1
     assert any("IN_PROGRESS" in t for t in kinds(h, "command"))
+
+
+def test_px4_from_1_14_refuses_the_actuator_path_before_arming():
+    """PX4 v1.14 removed SET_ACTUATOR_CONTROL_TARGET: the session reads AUTOPILOT_VERSION and
+    fail-stops before arming, saying why; 1.13 flies."""
+    v = FakeVehicle(version=(1, 16, 0))
+    h = make(vehicle=v, output="actuator")
+    h.run_until(lambda: h.session.done, 10.0)
+    assert h.session.state is S.FAILSTOP
+    assert "ignores SET_ACTUATOR_CONTROL_TARGET" in h.session.failure
+    assert "--output attitude" in h.session.failure
+    assert not v.armed and not h.sent_of("COMMAND_LONG", CMD_ARM)
+    old = make(vehicle=FakeVehicle(version=(1, 13, 3)), output="actuator")
+    activate(old)
+    assert old.session.vehicle_version == (1, 13, 3)
+
+
+def test_a_rejected_arm_reports_the_vehicles_answer():
+    v = FakeVehicle(arm_result=mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+    h = make(vehicle=v)
+    h.run_until(lambda: h.session.done, 15.0)
+    assert h.session.state is S.FAILSTOP and "TEMPORARILY_REJECTED" in h.session.failure

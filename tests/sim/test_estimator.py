@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim_vehicle import autopilot as ap
 from sim_vehicle.autopilot import Autopilot
@@ -133,8 +134,10 @@ def test_estimator_is_checked_in_the_scenario():
 
 
 def test_telemetry_sends_the_estimate_and_the_snapshot_keeps_the_truth(lockstep_pair):
+    # The vehicle waits up to 5 s for each answer: each tick's samples stay put under load.
     sim, c = lockstep_pair(scenario=px4_sih_in_air(), vehicle=PX4_SIH, stack="px4",
-                           telemetry="sim", params={"SIM_TLM_MAX_HZ": 0.0})
+                           telemetry="sim", params={"SIM_TLM_MAX_HZ": 0.0},
+                           lockstep_timeout_s=5.0)
     hover = PX4_SIH.hover_thrust_n / PX4_SIH.thrust_max_n
     diffs = []
     for _ in range(20):
@@ -148,3 +151,13 @@ def test_telemetry_sends_the_estimate_and_the_snapshot_keeps_the_truth(lockstep_
         c.setpoint(thrust=hover)
     assert np.abs(diffs).max() < 1e-5  # float32 on the wire
     assert np.abs(np.array(err[0])).max() > 0.01  # and the error is there
+    # The truth for logs: HIL_STATE_QUATERNION (off unless asked, as PX4 SITL's stream).
+    tick = c.next_tick()
+    truth = sim.snapshot()
+    c.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
+    hil = c.wait_type("HIL_STATE_QUATERNION", stream=None)
+    assert hil is not None and hil.time_usec == tick.time_boot_ms * 1000
+    assert hil.attitude_quaternion == pytest.approx(truth.q_wxyz, abs=1e-6)
+    assert hil.alt == round((488.0 - truth.pos_ned_m[2]) * 1000)
+    estimate = (tick.q1, tick.q2, tick.q3, tick.q4)
+    assert qm.angle_between(estimate, truth.q_wxyz) > 1e-5

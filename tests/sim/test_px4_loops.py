@@ -341,3 +341,13 @@ def test_param_set_mc_roll_p_changes_the_response(lockstep_pair):
     r_model, _ = step_metrics(derived_step(0, math.radians(5.0), 1.5, p), math.radians(5.0))
     # PX4's telemetry reaches the companion at most at 125 Hz (flight_stack.py): 8 ms stamps.
     assert abs(r_slow - r_model) <= 0.02
+
+
+def test_sim_vehicle_cli_takes_the_vehicle_from_a_config(capsys):
+    from sim_vehicle.__main__ import build_parser, main
+
+    assert build_parser().parse_args(["--config", "px4_sih_quadx"]).config == "px4_sih_quadx"
+    assert main(["--config", "no_such_vehicle", "--connect", "udpout:127.0.0.1:9"]) == 2
+    assert "config" in capsys.readouterr().err
+    assert main(["--config", "px4_sih_quadx", "--connect", "udpout:127.0.0.1:9", "--lockstep",
+                 "--duration", "0.05", "--quiet"]) == 0

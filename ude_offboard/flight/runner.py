@@ -162,6 +162,7 @@ class Runner:
         steps = self.result.active_steps
         span = (self._t_last_step - self._t_active) if self._t_active is not None else 0.0
         rate = f"{(steps - 1) / span:.1f} Hz" if steps > 1 and span > 0 else "-"
+        rtt = s.round_trip.rtt_s
         sg = self.link.signing_counters
         signing = (f"; signing: {sg['good']} good, {sg['bad_signature']} bad signatures, "
                    f"{sg['rejected']} unsigned or replayed rejected") if self.link.signed else ""
@@ -169,7 +170,7 @@ class Runner:
                     f"control loop: {steps} controlled steps at {rate} (vehicle time); "
                     f"dropped {c.rx_foreign} datagrams from other addresses, ignored "
                     f"{s.ignored_messages} messages from other systems, {c.rx_bad} bad frames"
-                    + (f"; last round trip {s.rtt_s * 1e3:.1f} ms" if s.rtt_s is not None
+                    + (f"; last round trip {rtt * 1e3:.1f} ms" if rtt is not None
                        else "; no TIMESYNC answer") + signing)
 
     def report_ground_contact(self, t_s: float, text: str) -> None:

@@ -133,7 +133,7 @@ class VerdictTracker:
 
     def verdict(self, finished: bool, why_not: str = "") -> Verdict:
         reasons = list(self._reasons)
-        if not finished:
+        if not finished and not reasons:  # a failure already named is why it did not finish
             reasons.append(why_not or "the flight did not finish")
         return Verdict(passed=not reasons, reasons=reasons, max_error_m=self._max_err,
                        longest_tilt_limited_s=self._longest_tilt,

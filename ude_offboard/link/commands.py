@@ -26,6 +26,7 @@ class CommandKind(StrEnum):
     MODE = "mode"  # the offboard mode: done once the HEARTBEAT shows it
     ARM = "arm"  # arming: done once the HEARTBEAT shows it
     LAND = "land"  # the clean stop's land command: done once ACCEPTED
+    REQUEST = "request"  # REQUEST_MESSAGE: done once the message arrives
 
 
 class AckOutcome(StrEnum):
@@ -44,7 +45,7 @@ class PendingCommand:
     sent_s: float = -math.inf
     accepted_s: float | None = None  # ACCEPTED or IN_PROGRESS: waiting for confirmation
     last_result: int | None = None
-
+    last_answer: int | None = None  # the latest MAV_RESULT of any attempt
 
 @dataclass(frozen=True)
 class Ack:
@@ -103,7 +104,7 @@ class CommandQueue:
             return None
         result = int(msg.result)
         new = result != p.last_result
-        p.last_result = result
+        p.last_result = p.last_answer = result
         name = RESULT_NAMES.get(result, str(result))
         if result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
             if p.accepted_s is None:  # no resend while confirming, up to confirm_timeout_s
@@ -136,8 +137,13 @@ class CommandQueue:
             return Service()
         if p.attempts >= self.max_attempts:
             self.pending = None
-            return Service(failed=p, why="unanswered" if p.accepted_s is None
-                           else "accepted but not confirmed by the HEARTBEAT")
+            if p.accepted_s is not None:
+                why = "accepted but not confirmed"
+            elif p.last_answer is not None:  # the vehicle's own answer, e.g. TEMPORARILY_REJECTED
+                why = RESULT_NAMES.get(p.last_answer, str(p.last_answer))
+            else:
+                why = "unanswered"
+            return Service(failed=p, why=why)
         p.attempts += 1
         p.sent_s = now_s
         p.accepted_s = None

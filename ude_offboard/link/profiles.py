@@ -91,7 +91,9 @@ class VehicleProfile:
     supports_actuator_output: bool
     telemetry: tuple[str, ...] = ("HIGHRES_IMU", "LOCAL_POSITION_NED", "ATTITUDE_QUATERNION")
     vehicle_component: int = mavlink.MAV_COMP_ID_AUTOPILOT1
-    # SET_ATTITUDE_TARGET.type_mask: 0 = use attitude, all three body rates and the thrust.
+    # SET_ATTITUDE_TARGET.type_mask: 0 = use attitude, all three body rates and the thrust;
+    # 0x07 = the attitude and thrust only (body rates ignored). Per stack, as each really
+    # treats the rates (below).
     attitude_type_mask: int = 0
     thrust_range: tuple[float, float] = (0.0, 1.0)
 
@@ -138,11 +140,24 @@ class VehicleProfile:
         return _cmd("land", mavlink.MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, NAN, NAN, NAN, NAN)
 
     @staticmethod
+    def message_request_command(message: str) -> CommandSpec:
+        msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{message}")
+        return _cmd(f"request {message}", mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id)
+
+    @staticmethod
     def message_interval_command(message: str, rate_hz: float) -> CommandSpec:
         msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{message}")
         return _cmd(f"interval {message}", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
                     msg_id, round(1e6 / rate_hz))
 
+
+# PX4 v1.16 publishes SET_ATTITUDE_TARGET's body rates, when their bits are clear, as a rate
+# setpoint of their own that competes with its attitude controller (measured: 13 % of the
+# logged rate setpoints were the companion's raw rates; none with 0x07), not as feed-forward.
+# omega_m is therefore not sent to PX4: the attitude is the setpoint, PX4's loop the tracker.
+ATTITUDE_AND_THRUST_ONLY = (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                            | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                            | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
 PX4 = VehicleProfile(
     name="px4",
@@ -151,8 +166,10 @@ PX4 = VehicleProfile(
     offboard_mode_name="OFFBOARD",
     default_arm_order="mode_then_arm",
     supports_actuator_output=True,
+    attitude_type_mask=ATTITUDE_AND_THRUST_ONLY,
 )
 
+# ArduCopter 4.6 uses the body rates as feed-forward of its attitude controller: send them.
 ARDUPILOT = VehicleProfile(
     name="ardupilot",
     autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
 from typing import Any
 
 from ude_offboard.control.params import VehicleParams
@@ -52,6 +51,7 @@ from ude_offboard.link.codec import (
 )
 from ude_offboard.link.commands import AckOutcome, CommandKind, CommandQueue, PendingCommand
 from ude_offboard.link.connection import mavlink
+from ude_offboard.link.link_health import RateMeter, RoundTrip
 from ude_offboard.link.profiles import Output, VehicleProfile
 from ude_offboard.link.session_config import (
     EV_ARMED,
@@ -78,20 +78,8 @@ __all__ = ["FAULT_EVENTS", "EventKind", "OffboardSession", "SessionConfig", "Ses
 
 _LANDED_STATES = (mavlink.MAV_LANDED_STATE_ON_GROUND, mavlink.MAV_LANDED_STATE_IN_AIR,
                   mavlink.MAV_LANDED_STATE_TAKEOFF, mavlink.MAV_LANDED_STATE_LANDING)
+PX4_WITHOUT_ACTUATOR_TARGET = (1, 14, 0)  # PX4 dropped SET_ACTUATOR_CONTROL_TARGET here
 _STREAM_GAP_S = 0.5  # PX4 wants > 2 Hz: a longer gap does not count as streaming
-
-
-@dataclass
-class _RateMeter:
-    times: deque[float] = field(default_factory=lambda: deque(maxlen=40))
-
-    def add(self, t: float) -> None:
-        self.times.append(t)
-
-    def rate_hz(self) -> float:
-        if len(self.times) < 5 or self.times[-1] <= self.times[0]:
-            return 0.0
-        return (len(self.times) - 1) / (self.times[-1] - self.times[0])
 
 
 class OffboardSession:
@@ -126,16 +114,16 @@ class OffboardSession:
         self.commands = CommandQueue(config.retry_s, config.max_attempts,
                                      config.confirm_timeout_s, config.source_system,
                                      config.source_component)
-        self._meters: dict[str, _RateMeter] = {}
+        self._meters: dict[str, RateMeter] = {}
         self._latest: TelemetrySample | None = None
         self._latest_rx = -math.inf
         self._last_usable_rx: float | None = None  # the last new tick (vehicle time moved)
         self._tick_times: deque[float] = deque()  # session times of the new ticks, one window
         self._streaming_since: float | None = None
-        self._next_timesync_s = -math.inf
-        self.rtt_s: float | None = None           # the latest TIMESYNC round trip
+        self.round_trip = RoundTrip(config.timesync_period_s)
         self.new_ticks = 0
         self.ignored_messages = 0                 # from systems other than the vehicle
+        self.vehicle_version: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION
         self._landing_since: float | None = None  # when the vehicle began to land on our stop
         self.touchdown_seen = False               # EXTENDED_SYS_STATE ON_GROUND after our stop
         self.disarm_seen = False                  # the HEARTBEAT disarmed after our stop
@@ -181,6 +169,9 @@ class OffboardSession:
         if kind == "STATUSTEXT":
             self._event(now_s, EV_STATUSTEXT, f"[{msg.severity}] {msg.text}")
             return None
+        if kind == "AUTOPILOT_VERSION":
+            self._on_version(msg, now_s)
+            return None
         if kind == "EXTENDED_SYS_STATE":
             if msg.landed_state in _LANDED_STATES:
                 self.vehicle_in_air = msg.landed_state != mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -193,7 +184,7 @@ class OffboardSession:
                     else msg.time_usec * 1e-6
                 meter.add(t)
         if kind == "TIMESYNC":
-            self._on_timesync(msg, now_s)
+            self.round_trip.on_timesync(msg, now_s)
             return None
         sample = self.assembler.feed(msg)
         if sample is not None:
@@ -281,12 +272,14 @@ class OffboardSession:
                                f"{cfg.rate_window_s:g} s, below the minimum "
                                f"{cfg.min_rate_hz:g} Hz")
                 return out
-            if self.rtt_s is not None and self.rtt_s > cfg.max_rtt_s:
-                self._failstop(now_s, f"round trip {self.rtt_s * 1e3:.0f} ms (TIMESYNC) over "
+            rtt = self.round_trip.rtt_s
+            if rtt is not None and rtt > cfg.max_rtt_s:
+                self._failstop(now_s, f"round trip {rtt * 1e3:.0f} ms (TIMESYNC) over "
                                f"the bound {cfg.max_rtt_s * 1e3:.0f} ms")
                 return out
-            if now_s >= self._next_timesync_s:
-                out.append(self._timesync_request(now_s))
+            ts = self.round_trip.request(now_s)
+            if ts is not None:
+                out.append(ts)
         elif st is SessionState.CONFIGURE and now_s - self._state_since > cfg.configure_timeout_s:
             self._failstop(now_s, f"no usable telemetry within {cfg.configure_timeout_s:g} s "
                            f"(latest flags: {self._latest_flags()})")
@@ -361,18 +354,6 @@ class OffboardSession:
         s = self._latest
         return "no telemetry" if s is None else (",".join(sorted(s.flags)) or "none")
 
-    def _timesync_request(self, now_s: float) -> Any:
-        """A TIMESYNC request carrying our clock; the vehicle echoes ts1 in its answer."""
-        self._next_timesync_s = now_s + self.config.timesync_period_s
-        return mavlink.MAVLink_timesync_message(0, round(now_s * 1e9) or 1)
-
-    def _on_timesync(self, msg: Any, now_s: float) -> None:
-        if msg.tc1 == 0:
-            return  # a request, not an answer to ours
-        sent_s = msg.ts1 * 1e-9
-        if 0.0 <= now_s - sent_s < 60.0:  # an answer to one of ours (ts1 is our clock)
-            self.rtt_s = now_s - sent_s
-
     def _heartbeat(self) -> Any:
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -430,13 +411,30 @@ class OffboardSession:
 
     def _enter_configure(self, now_s: float) -> None:
         self._set_state(now_s, SessionState.CONFIGURE)
+        # The flight stack's version first: PX4 >= 1.14 ignores SET_ACTUATOR_CONTROL_TARGET,
+        # and the actuator path must be refused before arming, with the reason.
+        self.commands.push(self.profile.message_request_command("AUTOPILOT_VERSION"),
+                           CommandKind.REQUEST, message="AUTOPILOT_VERSION")
         if self.config.request_rates:
             for name in self.profile.telemetry:
                 if name in ATTITUDE_SOURCES:
                     name = self.config.attitude_source
                 spec = self.profile.message_interval_command(name, self.config.rate_hz)
                 self.commands.push(spec, CommandKind.INTERVAL, message=name)
-                self._meters[name] = _RateMeter()
+                self._meters[name] = RateMeter()
+
+    def _on_version(self, msg: Any, now_s: float) -> None:
+        v = int(msg.flight_sw_version)
+        self.vehicle_version = ((v >> 24) & 0xFF, (v >> 16) & 0xFF, (v >> 8) & 0xFF)
+        text = ".".join(str(x) for x in self.vehicle_version)
+        if self.commands.finish(CommandKind.REQUEST) is not None or self.state in (
+                SessionState.CONFIGURE, SessionState.PRESTREAM):
+            self._event(now_s, EV_VEHICLE, f"flight stack version {text}")
+        if (self.config.output == Output.ACTUATOR and self.profile.name == "px4"
+                and self.vehicle_version >= PX4_WITHOUT_ACTUATOR_TARGET
+                and self.state not in (SessionState.FAILSTOP, SessionState.STOPPED)):
+            self._failstop(now_s, f"PX4 {text} ignores SET_ACTUATOR_CONTROL_TARGET (removed in "
+                           "v1.14): fly with --output attitude")
 
     def _on_ack(self, msg: Any, now_s: float) -> None:
         ack = self.commands.on_ack(msg, now_s)
@@ -472,8 +470,8 @@ class OffboardSession:
 
     def _fail_command(self, now_s: float, p: PendingCommand, why: str) -> None:
         self._event(now_s, EV_COMMAND, f"{p.spec.name}: {why} after {p.attempts} attempt(s)")
-        if p.kind == CommandKind.INTERVAL:
-            return  # not fatal: the rate check below reports what actually arrives
+        if p.kind in (CommandKind.INTERVAL, CommandKind.REQUEST):
+            return  # not fatal: the rate check reports what arrives; a version is optional
         if p.kind == CommandKind.LAND:
             if self._landing_since is None:
                 self._unconfirmed(now_s, f"land {why}")
