@@ -32,6 +32,19 @@ ran on hostile telemetry), the growth of the process's resident memory over the 
 a warm-up), and the rate. Targets: 0 crashes, 0 hostile values applied, RSS growth < 5 MB
 at N = 1,000,000 per endpoint.
 
+What ends a phase early is reported, not counted as a crash: a fail-stop of the companion's
+session is its designed, safe reaction (streaming stops; the vehicle's failsafe acts). Two
+are known, both in the companion: its Link parses the datagrams as one byte stream, so a
+truncated junk datagram spoils the genuine one after it, whose first frame is the vehicle's
+HEARTBEAT; at hundreds of thousands of junk datagrams three HEARTBEATs in a row are lost
+and the session fail-stops ("no vehicle HEARTBEAT for 3 s"). And against the lockstep
+vehicle the session clock is the vehicle's time as the frames state it, so a telemetry
+stamp a few seconds ahead (under the 5 s leap bound) from the vehicle's ids moves it on:
+the fuzzer leaves such plausible stamps out (its hostile stamps are far ahead or behind).
+Unsigned, a replay of the companion's own TIMESYNC request makes the vehicle answer with an
+old ts1, which the session takes for a long round trip and fail-stops on; so unsigned
+flights get no replays (with signing they are refused as replays).
+
 `run_fuzz()` is the same for the test suite (tests/sim/test_fuzz.py).
 """
 

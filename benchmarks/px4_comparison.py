@@ -215,10 +215,39 @@ def main(argv: list[str] | None = None) -> int:
           f"mission time {w0:.1f}-{w1:.1f} s; seed {args.seed}; lockstep, {f.setpoints} "
           f"setpoints, {f.wall_s:.1f} s wall")
     rows = rows_for(f, "sim_vehicle: PX4 v1.16 position controller")
+    for preset in UDE_PRESETS:
+        rows.append(Row(f"companion UDE, --output attitude, preset {preset}", "estimate",
+                        fly_ude_lissajous(preset, args.seed)))
     rows.append(Row("real PX4 v1.16 SIH: its position controller", "estimate",
                     REAL_PX4_RMSE_MM))
+    rows.append(Row("real PX4 v1.16 SIH: companion UDE, T_xi 0.3, k1=k2=3", "estimate",
+                    REAL_PX4_UDE_HAND_RMSE_MM))
     print(format_table(rows))
     return 0
+
+
+UDE_PRESETS = ("hand", "tuned_attitude")
+REAL_PX4_UDE_HAND_RMSE_MM = (150.0, 360.0, 132.0)  # measured on real PX4 v1.16 SITL
+
+
+def fly_ude_lissajous(preset: str, seed: int = 0) -> tuple[float, float, float]:
+    """The companion's UDE through SET_ATTITUDE_TARGET on the same vehicle and scenario:
+    RMSE (mm) against the estimate over the Lissajous at full rate (the report's window)."""
+    import tempfile
+
+    from ude_offboard.analysis.report import report_from_log
+    from ude_offboard.flight.simulated import fly_simulated
+
+    with tempfile.TemporaryDirectory() as tmp:
+        log = f"{tmp}/ude.mcap"
+        res = fly_simulated({"mission": "lissajous", "duration_s": 60.0, "output": "attitude",
+                             "config_path": "px4_sih_quadx", "preset": preset,
+                             "log_path": log}, "px4_sih_lissajous", seed=seed, lockstep=True)
+        if not res.passed:
+            raise SystemExit(f"the {preset} flight failed: {res.verdict}")
+        rep = report_from_log(log)
+    x, y, z = rep.rmse_pos_m
+    return (x * 1e3, y * 1e3, z * 1e3)
 
 
 if __name__ == "__main__":

@@ -23,8 +23,8 @@ from typing import NoReturn
 
 from sim_vehicle.endpoint import SimVehicle
 from sim_vehicle.flight_stack import STACK_NAMES
-from sim_vehicle.signing import KEY_FILE_ENV, key_file_from, read_signing_key
 from sim_vehicle.vehicle import vehicle_from_config
+from ude_offboard.config import KEY_FILE_ENV, key_file_from, read_signing_key
 from ude_offboard.errors import ConfigError
 
 

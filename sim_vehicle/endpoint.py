@@ -140,6 +140,7 @@ class SimVehicle:
         self.on_tick = on_tick
         self.plant = Plant(self.vehicle, self.scenario, seed=self.seed)
         self.autopilot = Autopilot(self.vehicle, params, stack=self.stack)
+        self._was_armed = False  # armed at least once: disarmed after it, no setpoint is due
         self._lock = threading.RLock()
         self._counters = dict.fromkeys(COUNTER_NAMES, 0)
         self._thread: threading.Thread | None = None
@@ -298,11 +299,12 @@ class SimVehicle:
             self._flush()
             self._setpoints.advanced = False
             # Armed in an AUTO mode (landing, loiter, RTL) the autopilot flies itself, and
-            # disarmed after a flight nobody flies: no setpoint is due, so lockstep does not
-            # wait for one (docs/design.md §10).
+            # disarmed after having been armed (a flight, a toss) nobody flies: no setpoint
+            # is due, so lockstep does not wait for one (docs/design.md §10).
             a = self.autopilot
+            self._was_armed = self._was_armed or a.armed
             flies_itself = (a.armed and a.main_mode == ap.MAIN_AUTO) or (
-                a.has_flown and not a.armed)
+                self._was_armed and not a.armed)
         return ATTITUDE_QUATERNION in due and not flies_itself
 
     def receive(self, timeout_s: float, stop_at_setpoint: bool) -> None:

@@ -20,54 +20,27 @@ the packing and the checks; this module adds what it leaves out:
   from an unsigned one and whenever the vehicle is not signing (PX4 takes it only over
   USB; a vehicle without a key cannot tell a peer's right to set one).
 
-The key file is 64 hex digits, read by the same rules as the companion's
-(`ude_offboard.link.signing.read_signing_key`, which sim_vehicle may not import; a test
-checks that the two agree).
+The key file is 64 hex digits, read by the companion's own reader
+(`ude_offboard.config.read_signing_key`: one key file, one set of rules, for both ends).
 """
 
 from __future__ import annotations
 
-import os
-import string
 import struct
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim_vehicle.telemetry import statustext
 from sim_vehicle.wire import for_us
-from ude_offboard.errors import ConfigError
+from ude_offboard.config import KEY_BYTES
 
-KEY_FILE_ENV = "UDE_SIGNING_KEY_FILE"  # the companion's variable: one key file for both ends
-KEY_BYTES = 32
 EPOCH_2015_S = 1420070400  # the signing timestamp's epoch, in UNIX seconds
 NEW_STREAM_MAX_AGE = 6_000_000  # 10 us units: a new stream at most one minute old (pymavlink)
 SEV_INFO = 6
 Message = mavlink2.MAVLink_message
-
-
-def key_file_from(arg: str | None) -> str | None:
-    """The key file the user named: the option, else the environment variable, else None."""
-    return arg if arg else (os.environ.get(KEY_FILE_ENV) or None)
-
-
-def read_signing_key(path: str | Path) -> bytes:
-    """The 32-byte key in `path` (64 hex digits, surrounding white space allowed)."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="ascii").strip()
-    except OSError as e:
-        raise ConfigError("--signing-key-file", "a readable key file", f"{p}: "
-                          f"{e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise ConfigError("--signing-key-file", "64 hex digits", f"{p}: binary data") from None
-    if len(text) != 2 * KEY_BYTES or any(c not in string.hexdigits for c in text):
-        raise ConfigError("--signing-key-file", f"{2 * KEY_BYTES} hex digits (a 32-byte key)",
-                          f"{p}: {len(text)} characters")
-    return bytes.fromhex(text)
 
 
 def signing_timestamp(unix_s: float) -> int:

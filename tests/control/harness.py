@@ -91,6 +91,14 @@ class Log:
     cmd: list[Command] = field(default_factory=list)
     states: list[dict] = field(default_factory=list)
 
+    def add(self, t: float, meas: Measurement, ref: Reference, cmd: Command) -> None:
+        self.t.append(t)
+        self.pos.append(meas.pos_ned_m)
+        self.pos_ref.append(ref.pos_ned_m)
+        self.q.append(meas.q_wxyz)
+        self.omega.append(meas.omega_frd_rad_s)
+        self.cmd.append(cmd)
+
     def rmse_pos(self, t_from: float = 0.0) -> Vec3:
         sums = [0.0, 0.0, 0.0]
         n = 0
@@ -193,12 +201,7 @@ class ClosedLoop:
         for _ in range(n):
             t = self.t
             meas, ref, cmd = self.step(ref_fn)
-            log.t.append(t)
-            log.pos.append(meas.pos_ned_m)
-            log.pos_ref.append(ref.pos_ned_m)
-            log.q.append(meas.q_wxyz)
-            log.omega.append(meas.omega_frd_rad_s)
-            log.cmd.append(cmd)
+            log.add(t, meas, ref, cmd)
             if keep_states:
                 log.states.append(self.ctrl.state.as_dict())  # type: ignore[attr-defined]
             if stop is not None and stop(meas, cmd):

@@ -14,7 +14,7 @@ import math
 import random
 
 import pytest
-from harness import ClosedLoop, hover_at, lissajous
+from harness import ClosedLoop, Log, hover_at, lissajous
 
 from ude_offboard.config import bundled_params
 from ude_offboard.control.reference_model import ReferenceModel
@@ -51,15 +51,10 @@ def assert_commands_within_limits(log) -> None:
 
 def run_for(sim: ClosedLoop, seconds: float, ref_fn):
     """Like ClosedLoop.run, but for a wall of simulated seconds whatever the step size."""
-    log = type(sim.run(0.0, ref_fn))()
+    log = Log()
     while sim.t < seconds:
         t = sim.t
-        meas, ref, cmd = sim.step(ref_fn)
-        log.t.append(t)
-        log.pos.append(meas.pos_ned_m)
-        log.pos_ref.append(ref.pos_ned_m)
-        log.q.append(meas.q_wxyz)
-        log.cmd.append(cmd)
+        log.add(t, *sim.step(ref_fn))
     return log
 
 

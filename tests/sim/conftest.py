@@ -206,3 +206,19 @@ def lockstep_pair(sim_factory, companion_factory):
 
 def yaw_q(yaw_rad: float) -> tuple[float, float, float, float]:
     return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
+
+
+def wait_until(pred, timeout_s: float, step_s: float = 0.05) -> bool:
+    """Poll `pred` every `step_s` until it holds or `timeout_s` of wall time pass."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(step_s)
+    return pred()
+
+
+@pytest.fixture
+def poll():
+    """`poll(pred, timeout_s)`: wall-clock polling for tests that drive real clients."""
+    return wait_until

@@ -123,7 +123,7 @@ def _decoded(kind: int, value: float) -> float:
 
 def test_every_parameter_is_limited_to_its_range(lockstep_pair):
     sim, c = lockstep_pair()
-    specs = param_specs(V)
+    specs = sim.autopilot.specs  # every parameter the vehicle has, the loops' included
     refused = 0
     for name, spec in specs.items():
         before = sim.get_param(name)

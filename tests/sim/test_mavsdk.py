@@ -22,17 +22,8 @@ VEHICLE = bundled_params().vehicle
 HOVER_NORM = VEHICLE.hover_thrust_n / VEHICLE.thrust_max_n
 
 
-def _poll(pred, timeout_s: float, step_s: float = 0.05) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step_s)
-    return pred()
-
-
 @pytest.mark.slow
-def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
+def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port, poll):
     port = udp_port
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
     try:
@@ -42,7 +33,7 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
         assert system is not None, "MAVSDK did not discover the autopilot"
         tel, act, off = Telemetry(system), Action(system), Offboard(system)
 
-        assert _poll(lambda: tel.health_all_ok(), 10.0), str(tel.health())
+        assert poll(lambda: tel.health_all_ok(), 10.0), str(tel.health())
         h = tel.health()
         assert h.is_armable and h.is_local_position_ok and h.is_global_position_ok
         assert h.is_home_position_ok
@@ -55,7 +46,7 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
                 stamps.append(q.timestamp_us)
 
         handle = tel.subscribe_attitude_quaternion(on_q)
-        assert _poll(lambda: len(stamps) >= 100, 10.0)
+        assert poll(lambda: len(stamps) >= 100, 10.0)
         tel.unsubscribe_attitude_quaternion(handle)
         with lock:
             n, span_us = len(stamps), stamps[-1] - stamps[0]
@@ -63,17 +54,17 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
         assert span_us > 0 and (n - 1) * 1e6 / span_us >= 20.0
 
         act.arm()
-        assert _poll(lambda: tel.armed(), 5.0)
+        assert poll(lambda: tel.armed(), 5.0)
         act.takeoff()
-        assert _poll(lambda: tel.in_air(), 10.0)
-        assert _poll(lambda: tel.flight_mode() == FlightMode.HOLD
+        assert poll(lambda: tel.in_air(), 10.0)
+        assert poll(lambda: tel.flight_mode() == FlightMode.HOLD
                      and sim.snapshot().pos_ned_m[2] < -0.8, 15.0), sim.status_line()
 
         # MAVSDK's canonical pattern, measured on PX4 v1.16: one setpoint, then start() at
         # once; the offboard signal is enough in the air (docs/px4-compat.md §6).
         off.set_attitude(Attitude(0.0, 0.0, 0.0, HOVER_NORM))
         off.start()
-        assert _poll(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 3.0)
+        assert poll(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 3.0)
         t_end = time.monotonic() + 3.0
         while time.monotonic() < t_end:
             s = sim.snapshot()
@@ -82,11 +73,11 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port):
             assert s.pos_ned_m[2] < -0.3
             time.sleep(0.1)
         off.stop()
-        assert _poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
+        assert poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
 
         act.land()
-        assert _poll(lambda: not tel.in_air(), 15.0), sim.status_line()
-        assert _poll(lambda: not tel.armed(), 10.0), sim.status_line()
+        assert poll(lambda: not tel.in_air(), 15.0), sim.status_line()
+        assert poll(lambda: not tel.armed(), 10.0), sim.status_line()
         td = sim.plant.touchdown
         assert td is not None and td.speed_m_s < 1.0
         k = sim.counters()

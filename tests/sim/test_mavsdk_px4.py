@@ -25,17 +25,8 @@ PX4_SIH = vehicle_from_config("px4_sih_quadx")
 ALT_M = 1.5
 
 
-def _poll(pred, timeout_s: float, step_s: float = 0.05) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(step_s)
-    return pred()
-
-
 @pytest.mark.slow
-def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port):
+def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port, poll):
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
     try:
         sdk.add_any_connection(f"udpin://127.0.0.1:{udp_port}")
@@ -44,7 +35,7 @@ def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port
         system = sdk.first_autopilot(10.0)
         assert system is not None, "MAVSDK did not discover the autopilot"
         tel, act, off = Telemetry(system), Action(system), Offboard(system)
-        assert _poll(lambda: tel.health_all_ok(), 10.0), str(tel.health())
+        assert poll(lambda: tel.health_all_ok(), 10.0), str(tel.health())
 
         def estimate() -> tuple[float, float, float]:
             p = tel.position_velocity_ned().position
@@ -53,15 +44,15 @@ def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port
         act.set_takeoff_altitude(ALT_M)  # MIS_TAKEOFF_ALT (PX4's default 2.5 m)
         assert sim.get_param("MIS_TAKEOFF_ALT") == pytest.approx(ALT_M)
         act.arm()
-        assert _poll(lambda: tel.armed(), 5.0)
+        assert poll(lambda: tel.armed(), 5.0)
         act.takeoff()
-        assert _poll(lambda: tel.flight_mode() == FlightMode.HOLD
+        assert poll(lambda: tel.flight_mode() == FlightMode.HOLD
                      and estimate()[2] < -ALT_M + 0.2, 15.0), sim.status_line()
 
         # The canonical example: one setpoint, then start (v1.16 needs only the signal).
         off.set_position_ned(PositionNedYaw(0.0, 0.0, -ALT_M, 0.0))
         off.start()
-        assert _poll(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 3.0)
+        assert poll(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 3.0)
         for n, e in ((1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.0, 0.0)):
             off.set_position_ned(PositionNedYaw(n, e, -ALT_M, 0.0))
 
@@ -69,7 +60,7 @@ def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port
                 x, y, z = estimate()
                 return math.hypot(x - n, y - e) < 0.15 and abs(z + ALT_M) < 0.2
 
-            assert _poll(there, 6.0), (n, e, estimate(), sim.status_line())
+            assert poll(there, 6.0), (n, e, estimate(), sim.status_line())
             s = sim.snapshot()
             assert s.mode == "OFFBOARD" and not s.failsafe
             # The truth is within the estimator's error of the corner.
@@ -81,11 +72,11 @@ def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port
         assert v.north_m_s == pytest.approx(0.5, abs=0.15) and abs(v.east_m_s) < 0.15
         off.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
         off.stop()
-        assert _poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
+        assert poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
 
         act.land()
-        assert _poll(lambda: not tel.in_air(), 15.0), sim.status_line()
-        assert _poll(lambda: not tel.armed(), 10.0), sim.status_line()
+        assert poll(lambda: not tel.in_air(), 15.0), sim.status_line()
+        assert poll(lambda: not tel.armed(), 10.0), sim.status_line()
         td = sim.plant.touchdown
         assert td is not None and td.speed_m_s < 1.0
         k = sim.counters()

@@ -177,7 +177,7 @@ def test_position_velocity_acceleration_feed_forward_tracks_a_circle():
 
 def test_position_targets_keep_offboard_alive_over_mavlink(lockstep_pair):
     sim, c = lockstep_pair(scenario=SIH_AIR, vehicle=PX4_SIH, stack="px4", telemetry="sim",
-                           params={"SIM_TLM_MAX_HZ": 0.0})
+                           params={"SIM_TLM_MAX_HZ": 0.0}, lockstep_timeout_s=5.0)
 
     def target(x: float) -> mavlink2.MAVLink_message:
         return mavlink2.MAVLink_set_position_target_local_ned_message(

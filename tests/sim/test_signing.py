@@ -18,8 +18,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim_vehicle import signing as vsign
 from sim_vehicle.endpoint import SimVehicle
+from ude_offboard.config import KEY_FILE_ENV, key_file_from, read_signing_key
 from ude_offboard.errors import ConfigError
-from ude_offboard.link import signing as csign
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -51,27 +51,26 @@ def _sat(thrust: float = 0.0):
                                                         0.0, 0.0, 0.0, thrust)
 
 
-def test_key_file_rules_match_the_companions(tmp_path):
+def test_key_file_rules(tmp_path):
+    """One reader serves both ends (ude_offboard.config): 64 hex digits, white space around
+    them allowed; anything else is a one-line config error naming the option."""
     good = tmp_path / "good"
     good.write_text(f"  {KEY.hex().upper()}\n")
-    assert vsign.read_signing_key(good) == csign.read_signing_key(good) == KEY
-    assert vsign.KEY_FILE_ENV == csign.KEY_FILE_ENV
+    assert read_signing_key(good) == KEY
     bad = {"short": "ab" * 31, "nonhex": "zz" * 32, "long": "ab" * 33}
     for name, text in bad.items():
         (tmp_path / name).write_text(text)
     (tmp_path / "binary").write_bytes(b"\xff\xfe" * 32)
     for name in (*bad, "binary", "missing"):
-        with pytest.raises(ConfigError) as a:
-            vsign.read_signing_key(tmp_path / name)
-        with pytest.raises(ConfigError) as b:
-            csign.read_signing_key(tmp_path / name)
-        assert str(a.value) == str(b.value)
-    os.environ[vsign.KEY_FILE_ENV] = str(good)
+        with pytest.raises(ConfigError) as e:
+            read_signing_key(tmp_path / name)
+        assert e.value.key == "--signing-key-file"
+    os.environ[KEY_FILE_ENV] = str(good)
     try:
-        assert vsign.key_file_from(None) == csign.key_file_from(None) == str(good)
-        assert vsign.key_file_from("x") == "x"
+        assert key_file_from(None) == str(good)
+        assert key_file_from("x") == "x"
     finally:
-        del os.environ[vsign.KEY_FILE_ENV]
+        del os.environ[KEY_FILE_ENV]
 
 
 def test_signed_vehicle_signs_and_refuses_unsigned_wrong_key_and_replays(lockstep_pair):

@@ -12,10 +12,10 @@ from typing import Any
 
 from ude_offboard.analysis.report import format_report, report_from_log
 from ude_offboard.cli.exit_codes import EXIT_FLIGHT_FAILED, EXIT_LINK, EXIT_OK
+from ude_offboard.config import key_file_from
 from ude_offboard.flight.runner import fly
 from ude_offboard.flight.simulated import fly_simulated
 from ude_offboard.flight.spec import FlightSpec
-from ude_offboard.link.signing import key_file_from
 
 DEMO_LOG = "demo.mcap"
 

@@ -8,14 +8,13 @@ import argparse
 from ude_offboard import __version__
 from ude_offboard.analysis.experiments import CASES
 from ude_offboard.cli.analysis_commands import ANALYZE_MARGIN_DEG
-from ude_offboard.config import DEFAULT_PRESET, DEFAULT_SCENARIO
+from ude_offboard.config import DEFAULT_PRESET, DEFAULT_SCENARIO, KEY_FILE_ENV
 from ude_offboard.control.analysis import OUTPUTS as ANALYSIS_OUTPUTS
 from ude_offboard.control.params import CONTROLLERS
 from ude_offboard.control.tuning import GAIN_MARGIN_MIN_DB, PHASE_MARGIN_DEG
 from ude_offboard.flight.simulated import DEMO_OUTPUT
 from ude_offboard.flight.spec import MISSIONS, ORIGINS, flight_default
 from ude_offboard.link.profiles import ARM_ORDERS, OUTPUTS, PROFILES
-from ude_offboard.link.signing import KEY_FILE_ENV
 
 
 def _north_east(text: str) -> tuple[float, float]:
@@ -88,18 +87,20 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--connect", required=True, help="mavutil URL, e.g. udpin:0.0.0.0:14540")
     f.add_argument("--profile", choices=sorted(PROFILES), default=flight_default("profile"),
                    help=f"flight stack (default {flight_default('profile')})")
-    f.add_argument("--vehicle-sysid", type=int, default=flight_default("vehicle_sysid"),
-                   metavar="ID", help="the vehicle's MAVLink system id; 0: the first autopilot "
-                   f"heard (default {flight_default('vehicle_sysid')})")
-    f.add_argument("--stale-ms", type=float, default=flight_default("stale_s") * 1e3,
-                   metavar="MS", help="fail-stop when the vehicle's time stops advancing for MS "
-                   f"(default {flight_default('stale_s') * 1e3:g})")
-    f.add_argument("--min-rate-hz", type=float, default=flight_default("min_rate_hz"),
-                   metavar="HZ", help="fail-stop when new telemetry ticks over the last second "
-                   f"fall below HZ (default {flight_default('min_rate_hz'):g})")
-    f.add_argument("--max-rtt-ms", type=float, default=flight_default("max_rtt_s") * 1e3,
-                   metavar="MS", help="fail-stop when the TIMESYNC round trip exceeds MS "
-                   f"(default {flight_default('max_rtt_s') * 1e3:g})")
+    # The supervised link's bounds and the vehicle's identity: (option, FlightSpec field,
+    # type, shown scale, metavar, what exceeding it does).
+    for opt, field, kind, scale, meta, what in (
+            ("--vehicle-sysid", "vehicle_sysid", int, 1, "ID",
+             "the vehicle's MAVLink system id; 0: the first autopilot heard"),
+            ("--stale-ms", "stale_s", float, 1e3, "MS",
+             "fail-stop when the vehicle's time stops advancing for MS"),
+            ("--min-rate-hz", "min_rate_hz", float, 1, "HZ",
+             "fail-stop when new telemetry ticks over the last second fall below HZ"),
+            ("--max-rtt-ms", "max_rtt_s", float, 1e3, "MS",
+             "fail-stop when the TIMESYNC round trip exceeds MS")):
+        default = kind(flight_default(field) * scale)
+        f.add_argument(opt, type=kind, default=default, metavar=meta,
+                       help=f"{what} (default {default:g})")
 
     r = sub.add_parser("replay", help="rerun the controller on a log, or resend it to a GCS")
     r.add_argument("log", help="MCAP flight log")

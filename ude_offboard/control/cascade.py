@@ -237,9 +237,12 @@ class Cascade:
         if any(abs(omega_m[i]) > rate_max[i] for i in range(3)):
             return self._invalid(f"omega_m {tuple(round(w, 2) for w in omega_m)} rad/s beyond "
                                  f"vehicle.rate_max_rad_s {rate_max}")
-        # (a relative 1e-9 over the limit is the rounding of |F_xi| when the preset's thrust
-        # limit is the vehicle's own, not a command beyond it)
-        if not 0.0 <= thrust <= p.vehicle.thrust_max_n * (1.0 + 1e-9):
+        t_max = p.vehicle.thrust_max_n
+        if t_max < thrust <= t_max * (1.0 + 1e-9):
+            # |F_xi| rounded one step over a preset thrust limit that is the vehicle's own:
+            # that is the limit, not a command beyond it.
+            thrust = t_max
+        if not 0.0 <= thrust <= t_max:
             return self._invalid(f"thrust {thrust:g} N outside 0..{p.vehicle.thrust_max_n:g} N")
         flags: list[str] = []
         if tilt_lim:

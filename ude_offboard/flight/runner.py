@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
-from ude_offboard.config import resolve_params
+from ude_offboard.config import key_fingerprint, read_signing_key, resolve_params
 from ude_offboard.control import Cascade, Command, Measurement
 from ude_offboard.control.params import ControllerParams
 from ude_offboard.flight.spec import (
@@ -51,7 +51,6 @@ from ude_offboard.flight.verdict import (
 )
 from ude_offboard.link import Link, OffboardSession, SessionConfig, get_profile
 from ude_offboard.link.session import EventKind
-from ude_offboard.link.signing import fingerprint, read_signing_key
 from ude_offboard.log import FlightLogWriter
 
 SILENT_LINK_S = 10.0  # the link went silent for this long (wall clock): give up
@@ -396,7 +395,7 @@ def fly(spec: FlightSpec, params: ControllerParams | None = None,
     # The log says whether the flight was signed and by which key (a fingerprint), never
     # the key itself.
     extra["signing"] = {"signed": key is not None,
-                        "key_fingerprint": fingerprint(key) if key else None}
+                        "key_fingerprint": key_fingerprint(key) if key else None}
     log = None
     if spec.log_path:
         log = FlightLogWriter(spec.log_path, json_metadata=log_metadata(spec, params, extra))

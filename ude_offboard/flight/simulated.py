@@ -16,14 +16,13 @@ from typing import Any
 from sim_vehicle.endpoint import SimVehicle
 from sim_vehicle.scenario import Scenario, load_scenario
 from sim_vehicle.sensors import SensorParams
-from ude_offboard.config import DEFAULT_SCENARIO, resolve_params, scenario_path
+from ude_offboard.config import DEFAULT_SCENARIO, read_signing_key, resolve_params, scenario_path
 from ude_offboard.control.params import ControllerParams
 from ude_offboard.flight.runner import FlightResult, SessionClock, fly
 from ude_offboard.flight.spec import FlightSpec
 from ude_offboard.flight.verdict import GROUND_CONTACT_EVENT
 from ude_offboard.link import Link
 from ude_offboard.link.profiles import Output
-from ude_offboard.link.signing import read_signing_key
 
 # The vehicle's clock waits for our setpoints, so a stall of this process (a busy machine) is
 # not a dead link: the wall-clock staleness bound is this loose, and the vehicle waits as long

@@ -76,7 +76,7 @@ class FlightSpec:
     max_rtt_s: float = field(default=_session_default("max_rtt_s"))
     setup_timeout_s: float = 30.0
     arm_order: str | None = None  # None: the profile's ("mode_then_arm" for PX4)
-    signing_key_file: str | None = None  # MAVLink 2 signing (link/signing.py)
+    signing_key_file: str | None = None  # MAVLink 2 signing (config.read_signing_key)
     origin: str = Origin.TAKEOFF
     altitude_m: float | None = None  # hover / Lissajous altitude above the origin (None: 1 m)
     center_ne_m: tuple[float, float] | None = None  # hover / Lissajous centre (None: 0, 0)

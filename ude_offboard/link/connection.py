@@ -278,6 +278,14 @@ class Link:
             if addr is not None and self.peer is not None and addr != self.peer:
                 self._foreign += 1
                 continue
+            if udp and data:
+                # A datagram holds whole frames: a truncated or junk one must not leave bytes
+                # in the parser that spoil the next, genuine datagram (its first frame is
+                # often the vehicle's HEARTBEAT).
+                mav.buf = bytearray()
+                mav.buf_index = 0
+                mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+                mav.have_prefix_error = False
             msgs = mav.parse_buffer(data if data else b"")
             if msgs is None:
                 if not data:
