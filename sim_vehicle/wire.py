@@ -84,12 +84,16 @@ class DatagramParser:
                 and data[2] in (0, mavlink2.MAVLINK_IFLAG_SIGNED)
                 and len(data) == _MIN_FRAME + data[1]
                 + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] else 0)):
-            try:
-                m = self._rx.decode(bytearray(data))
-            except Exception:
-                return None
-            return None if isinstance(m, mavlink2.MAVLink_unknown) else [m]
+            return self._decode_one(data)
         return self._parse_stream(data)
+
+    def _decode_one(self, data: bytes) -> list[mavlink2.MAVLink_message] | None:
+        """A datagram that is exactly one frame, through pymavlink's decode."""
+        try:
+            m = self._rx.decode(bytearray(data))
+        except Exception:  # pymavlink raises MAVError and struct errors on bad frames
+            return None
+        return None if isinstance(m, mavlink2.MAVLink_unknown) else [m]
 
     def _parse(self, data: bytes) -> list[mavlink2.MAVLink_message] | None:
         rx = self._rx
@@ -99,11 +103,7 @@ class DatagramParser:
             header = rx.mav20_unpacker.unpack(data[:mavlink2.HEADER_LEN_V2])
             if header[7] | header[8] << 16 == _SAT.id:
                 return self._set_attitude_target(data, header)
-            try:
-                m = rx.decode(bytearray(data))
-            except Exception:
-                return None
-            return None if isinstance(m, mavlink2.MAVLink_unknown) else [m]
+            return self._decode_one(data)
         return self._parse_stream(data)
 
     def _parse_stream(self, data: bytes) -> list[mavlink2.MAVLink_message] | None:

@@ -225,7 +225,8 @@ class Cascade:
             dt, q_r, q, omega, attitude_only=self._mode == CascadeMode.ATTITUDE)
         tau, sat, self._q_e = self._attitude_law(dt, q, omega, q_m, omega_m, domega_m)
         if not (math.isfinite(thrust) and math.isfinite(tau[0]) and math.isfinite(tau[1])
-                and math.isfinite(tau[2]) and all(math.isfinite(w) for w in omega_m)):
+                and math.isfinite(tau[2]) and math.isfinite(omega_m[0])
+                and math.isfinite(omega_m[1]) and math.isfinite(omega_m[2])):
             # Finite but absurd inputs overflowed the integrators: start afresh next step.
             last = self._last
             self.reset()
@@ -234,7 +235,8 @@ class Cascade:
         # Physical limits, before anything leaves the core: a command the vehicle cannot
         # follow (or float32 cannot carry) is invalid, never clipped into a plausible one.
         rate_max = p.vehicle.rate_max_rad_s
-        if any(abs(omega_m[i]) > rate_max[i] for i in range(3)):
+        if (abs(omega_m[0]) > rate_max[0] or abs(omega_m[1]) > rate_max[1]
+                or abs(omega_m[2]) > rate_max[2]):
             return self._invalid(f"omega_m {tuple(round(w, 2) for w in omega_m)} rad/s beyond "
                                  f"vehicle.rate_max_rad_s {rate_max}")
         t_max = p.vehicle.thrust_max_n

@@ -80,7 +80,8 @@ class ReferenceModel:
             self.initialize(q_meas if q_meas is not None else IDENTITY,
                             omega_meas if omega_meas is not None else ZERO3)
         else:
-            n = max(1, math.ceil(dt_s / self._h_max[attitude_only] - 1e-9))
+            h_max = self._h_max[attitude_only]
+            n = 1 if dt_s <= h_max else math.ceil(dt_s / h_max - 1e-9)
             h = dt_s / n
             q_m, w = self.q_m, self.omega_m
             for _ in range(n):

@@ -55,4 +55,7 @@ def norm(a: Vec3) -> float:
 
 
 def is_finite(values: Sequence[float]) -> bool:
-    return all(math.isfinite(x) for x in values)
+    """No NaN or infinity among the values (their sum is finite: a NaN or an infinity makes
+    it NaN or infinite; one pass in C, which the 200 Hz step needs). Values so large that
+    their sum overflows count as not finite, which is what a controller wants of them."""
+    return math.isfinite(sum(values))
