@@ -43,7 +43,6 @@ from ude_offboard.flight.spec import (
     start_mission,
 )
 from ude_offboard.flight.verdict import (
-    GROUND_CONTACT_EVENT,
     VERDICT_EVENT,
     Verdict,
     VerdictRules,
@@ -171,10 +170,6 @@ class Runner:
                     f"{s.ignored_messages} messages from other systems, {c.rx_bad} bad frames"
                     + (f"; last round trip {rtt * 1e3:.1f} ms" if rtt is not None
                        else "; no TIMESYNC answer") + signing)
-
-    def report_ground_contact(self, t_s: float, text: str) -> None:
-        """A touchdown seen from outside the link (the simulated vehicle's own physics)."""
-        self._event(t_s, GROUND_CONTACT_EVENT, text)
 
     def finish(self) -> FlightResult:
         """The verdict, into the result and the log (an event and a metadata record)."""
