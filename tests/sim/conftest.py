@@ -222,3 +222,24 @@ def wait_until(pred, timeout_s: float, step_s: float = 0.05) -> bool:
 def poll():
     """`poll(pred, timeout_s)`: wall-clock polling for tests that drive real clients."""
     return wait_until
+
+
+def _land_and_check(act, tel, sim, poll, min_setpoints: int) -> None:
+    """A MAVSDK client's land, then what every MAVSDK flight must show: on the ground and
+    disarmed, a soft touchdown, every message MAVSDK sent handled, its setpoints accepted
+    (it streams them at 20 Hz)."""
+    act.land()
+    assert poll(lambda: not tel.in_air(), 15.0), sim.status_line()
+    assert poll(lambda: not tel.armed(), 10.0), sim.status_line()
+    td = sim.plant.touchdown
+    assert td is not None and td.speed_m_s < 1.0
+    k = sim.counters()
+    assert k["rx_malformed"] == 0 and k["setpoints_rejected"] == 0
+    assert k["rx_handler_errors"] == 0  # every message MAVSDK sent was handled
+    assert k["setpoints_accepted"] > min_setpoints
+
+
+@pytest.fixture
+def land_and_check():
+    """`land_and_check(action, telemetry, sim, poll, min_setpoints)` (MAVSDK tests)."""
+    return _land_and_check

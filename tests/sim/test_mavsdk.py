@@ -23,7 +23,7 @@ HOVER_NORM = VEHICLE.hover_thrust_n / VEHICLE.thrust_max_n
 
 
 @pytest.mark.slow
-def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port, poll):
+def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port, poll, land_and_check):
     port = udp_port
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
     try:
@@ -75,14 +75,6 @@ def test_mavsdk_arm_takeoff_offboard_hold_land(sim_factory, udp_port, poll):
         off.stop()
         assert poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
 
-        act.land()
-        assert poll(lambda: not tel.in_air(), 15.0), sim.status_line()
-        assert poll(lambda: not tel.armed(), 10.0), sim.status_line()
-        td = sim.plant.touchdown
-        assert td is not None and td.speed_m_s < 1.0
-        k = sim.counters()
-        assert k["rx_malformed"] == 0 and k["setpoints_rejected"] == 0
-        assert k["rx_handler_errors"] == 0  # every message MAVSDK sent was handled
-        assert k["setpoints_accepted"] > 40  # MAVSDK streams its setpoint at 20 Hz
+        land_and_check(act, tel, sim, poll, min_setpoints=40)
     finally:
         sdk.destroy()

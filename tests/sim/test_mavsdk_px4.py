@@ -26,7 +26,8 @@ ALT_M = 1.5
 
 
 @pytest.mark.slow
-def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port, poll):
+def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port, poll,
+                                                           land_and_check):
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER))
     try:
         sdk.add_any_connection(f"udpin://127.0.0.1:{udp_port}")
@@ -74,14 +75,6 @@ def test_mavsdk_flies_a_set_position_ned_square_on_px4_sih(sim_factory, udp_port
         off.stop()
         assert poll(lambda: tel.flight_mode() != FlightMode.OFFBOARD, 3.0)
 
-        act.land()
-        assert poll(lambda: not tel.in_air(), 15.0), sim.status_line()
-        assert poll(lambda: not tel.armed(), 10.0), sim.status_line()
-        td = sim.plant.touchdown
-        assert td is not None and td.speed_m_s < 1.0
-        k = sim.counters()
-        assert k["rx_malformed"] == 0 and k["setpoints_rejected"] == 0
-        assert k["rx_handler_errors"] == 0
-        assert k["setpoints_accepted"] > 100  # MAVSDK streams its setpoint at 20 Hz
+        land_and_check(act, tel, sim, poll, min_setpoints=100)
     finally:
         sdk.destroy()

@@ -115,9 +115,9 @@ class VerdictTracker:
         elif landed == ON_GROUND and self._was_in_air and not self._on_ground \
                 and rec.get("stage_name") != TAKEOFF:
             self._on_ground = True
-            self._ground_contact(f"the vehicle reported itself on the ground at t = {t:.2f} s")
+            self._ground_contact()
 
-    def _ground_contact(self, text: str) -> None:
+    def _ground_contact(self) -> None:
         self._ground_contacts += 1
         self.fail("unplanned ground contact")
 
@@ -126,7 +126,7 @@ class VerdictTracker:
         if kind == EventKind.FAILSTOP:
             self.fail(f"fail-stop: {text}")
         elif kind == GROUND_CONTACT_EVENT:
-            self._ground_contact(text)
+            self._ground_contact()
         elif kind == EventKind.STATUSTEXT and active and any(
                 w in text.lower() for w in FAILSAFE_WORDS):
             self.fail(f"vehicle failsafe: {text}")
