@@ -1,8 +1,13 @@
 """`sim-vehicle`: run the simulated Mambo (rigid body (1)-(4), PX4-like autopilot) on UDP.
 
+The autopilot plays PX4 (`--stack mambo`, `px4`) or ArduCopter 4.6 (`--stack ardupilot`:
+GUIDED_NOGPS, GUID_OPTIONS, ARMING_DELAY_SEC, docs/px4-compat.md §14), on any vehicle
+(`--config`, e.g. ardupilot_sitl_quad, ArduCopter SITL's default quad).
+
     sim-vehicle --connect udpout:127.0.0.1:14540 --scenario configs/scenarios/case2_wind.toml
                 [--lockstep] [--seed N] [--duration S] [--rate HZ] [--param NAME=VALUE ...]
-                [--telemetry sim|px4] [--stack mambo|px4] [--px4-version X.Y[.Z]]
+                [--telemetry sim|px4|ardupilot] [--stack mambo|px4|ardupilot]
+                [--px4-version X.Y[.Z]] [--config CONFIG]
                 [--signing-key-file PATH] [--lock-peer]
 
 Prints one status line (mode, armed, position, setpoint rate, counters) about once a second
@@ -24,7 +29,7 @@ from typing import NoReturn
 from sim_vehicle.endpoint import SimVehicle
 from sim_vehicle.flight_stack import STACK_NAMES
 from sim_vehicle.vehicle import vehicle_from_config
-from ude_offboard.config import KEY_FILE_ENV, key_file_from, read_signing_key
+from ude_offboard.config import KEY_FILE_ENV, key_file_from, read_signing_key, scenario_path
 from ude_offboard.errors import ConfigError
 
 
@@ -60,10 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="sim-vehicle", description=__doc__.splitlines()[0])
     p.add_argument("--connect", default="udpout:127.0.0.1:14540",
                    help="mavutil-style udpout:HOST:PORT or udpin:HOST:PORT")
-    p.add_argument("--scenario", default=None, help="scenario TOML (default: on the ground)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario TOML or a bundled scenario's name, e.g. px4_sih_lissajous "
+                   "(default: on the ground)")
     p.add_argument("--config", default=None, metavar="CONFIG",
                    help="the vehicle: the [vehicle] table of a config (a path, or mambo, "
-                        "px4_sih_quadx); default the Mambo (sim_vehicle/vehicle.py)")
+                        "px4_sih_quadx, ardupilot_sitl_quad); default the Mambo "
+                        "(sim_vehicle/vehicle.py)")
     p.add_argument("--lockstep", action="store_true",
                    help="advance one control period per setpoint (or per timeout)")
     p.add_argument("--lockstep-timeout", type=_non_negative, default=0.02, metavar="S",
@@ -73,14 +81,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_non_negative, default=None, metavar="S",
                    help="stop after this much vehicle time")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
-                   help="autopilot parameter override (repeatable), e.g. COM_OF_LOSS_T=0.5")
-    p.add_argument("--telemetry", choices=("sim", "px4"), default=None,
-                   help="default stream rates: sim (200 Hz per tick) or px4 (v1.16's offboard "
-                        "link: 50/50/30 Hz until SET_MESSAGE_INTERVAL); default: the stack's")
+                   help="autopilot parameter override (repeatable), e.g. COM_OF_LOSS_T=0.5 "
+                        "or, with --stack ardupilot, GUID_OPTIONS=8")
+    p.add_argument("--telemetry", choices=("sim", "px4", "ardupilot"), default=None,
+                   help="default stream rates: sim (200 Hz per tick), px4 (v1.16's offboard "
+                        "link: 50/50/30 Hz until SET_MESSAGE_INTERVAL) or ardupilot (sim "
+                        "without EXTENDED_SYS_STATE); default: the stack's")
     p.add_argument("--stack", choices=STACK_NAMES, default="mambo",
                    help="flight stack played: mambo (PX4 v1.13 rules, takes "
-                        "SET_ACTUATOR_CONTROL_TARGET; default) or px4 (v1.14+: ignores it, "
-                        "telemetry at most 125 Hz, attitude-setpoint rates compete)")
+                        "SET_ACTUATOR_CONTROL_TARGET; default), px4 (v1.14+: ignores it, "
+                        "telemetry at most 125 Hz, attitude-setpoint rates compete) or "
+                        "ardupilot (ArduCopter 4.6.3: mode numbers, GUIDED_NOGPS, "
+                        "GUID_OPTIONS thrust or climb rate, 2 s arming delay, GUID_TIMEOUT "
+                        "hold, LAND; its parameter names)")
     p.add_argument("--px4-version", default=None, metavar="X.Y[.Z]",
                    help="with --stack px4: the version played and reported (default 1.16.0)")
     p.add_argument("--signing-key-file", default=None, metavar="PATH",
@@ -97,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         key_file = key_file_from(args.signing_key_file)
         key = read_signing_key(key_file) if key_file else None
-        sim = SimVehicle(args.connect, scenario=args.scenario, lockstep=args.lockstep,
+        scenario = scenario_path(args.scenario) if args.scenario else None
+        sim = SimVehicle(args.connect, scenario=scenario, lockstep=args.lockstep,
                          vehicle=vehicle_from_config(args.config) if args.config else None,
                          seed=args.seed, rate_hz=args.rate,
                          lockstep_timeout_s=args.lockstep_timeout, params=dict(args.param),

@@ -37,8 +37,40 @@ PX4 behaviour reproduced (see docs/px4-compat.md; v1.16 measurements where the d
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
+# Shared with ardupilot.py (autopilot_base.py); the `as` imports are re-exported: the
+# endpoint's modules and the tests read them here (`ap.FAILED`).
+from sim_vehicle.autopilot_base import (
+    ACCEPTED,
+    DENIED,
+    FLAG_AUTO,
+    FLAG_GUIDED,
+    FLAG_STABILIZE,
+    LANDED_IN_AIR,
+    LANDED_LANDING,
+    LANDED_ON_GROUND,
+    LANDED_TAKEOFF,
+    SEV_CRITICAL,
+    SEV_INFO,
+    TEMPORARILY_REJECTED,
+    TM_ATTITUDE,
+    TM_PITCH_RATE,
+    TM_ROLL_RATE,
+    TM_THROTTLE,
+    TM_THRUST_BODY,
+    TM_YAW_RATE,
+    Events,
+    Output,
+    SetpointResult,
+    finite,
+    quaternion_fault,
+    rates_fault,
+)
+from sim_vehicle.autopilot_base import FAILED as FAILED
+from sim_vehicle.autopilot_base import FORCE_DISARM_MAGIC as FORCE_DISARM_MAGIC
+from sim_vehicle.autopilot_base import RATE_ABS_MAX as RATE_ABS_MAX
+from sim_vehicle.autopilot_base import SEV_WARNING as SEV_WARNING
+from sim_vehicle.autopilot_base import UNSUPPORTED as UNSUPPORTED
 from sim_vehicle.autopilot_params import LOOPS_PX4, OBL_DISARM, OBL_HOLD, vehicle_specs
 from sim_vehicle.flight_stack import (
     MAMBO,
@@ -83,23 +115,8 @@ LAND = (MAIN_AUTO, SUB_LAND)
 RTL = (MAIN_AUTO, SUB_RTL)
 POSCTL = (MAIN_POSCTL, 0)
 ALTCTL = (MAIN_ALTCTL, 0)
+GUIDED_MAINS = (MAIN_POSCTL, MAIN_ALTCTL, MAIN_OFFBOARD)  # HEARTBEAT: GUIDED_ENABLED
 
-# MAV_RESULT
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-# MAV_LANDED_STATE
-LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
-# MAV_SEVERITY
-SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
-FORCE_DISARM_MAGIC = 21196.0
-
-# SET_ATTITUDE_TARGET type_mask bits.
-TM_ROLL_RATE, TM_PITCH_RATE, TM_YAW_RATE = 1, 2, 4
-TM_THRUST_BODY, TM_THROTTLE, TM_ATTITUDE = 32, 64, 128
-
-QUAT_NORM_TOL = 1e-3  # |norm(q) - 1| beyond this rejects the setpoint
-# A body rate beyond this (rad/s, any axis) rejects the setpoint: no quadrotor turns at
-# 16 rev/s, and PX4's own rate limits (MC_*RATE_MAX) stop at 1800 deg/s = 31 rad/s.
-RATE_ABS_MAX = 100.0
 STREAM_MAX_GAP_S = 0.5  # "> 2 Hz": consecutive setpoints no further apart than this
 
 
@@ -113,37 +130,6 @@ def decode_custom_mode(value: int) -> tuple[int, int]:
 
 def mode_name(main: int, sub: int) -> str:
     return MODE_NAMES.get((main, sub), f"MODE({main},{sub})")
-
-
-def _finite(values) -> bool:
-    return all(map(math.isfinite, values))
-
-
-@dataclass
-class SetpointResult:
-    accepted: bool
-    reason: str = ""
-
-
-@dataclass
-class Events:
-    """STATUSTEXT-worthy events produced since the last drain: (severity, text)."""
-
-    items: list[tuple[int, str]] = field(default_factory=list)
-
-    def add(self, severity: int, text: str) -> None:
-        self.items.append((severity, text))
-
-    def drain(self) -> list[tuple[int, str]]:
-        out, self.items = self.items, []
-        return out
-
-
-@dataclass(frozen=True)
-class Output:
-    thrust_n: float
-    torque_frd_nm: Vec3
-    direct: bool  # True: thrust/torque came straight from an actuator setpoint
 
 
 class Autopilot:
@@ -239,6 +225,33 @@ class Autopilot:
         return mode_name(*self.nav)
 
     @property
+    def intended_mode_name(self) -> str:
+        return mode_name(*self.intended)
+
+    @property
+    def mode_flags(self) -> int:
+        """HEARTBEAT.base_mode bits of the flying mode (docs/px4-compat.md §2)."""
+        guided = FLAG_STABILIZE | FLAG_GUIDED if self.nav[0] in GUIDED_MAINS else 0
+        return FLAG_AUTO | FLAG_STABILIZE if self.nav[0] == MAIN_AUTO else guided
+
+    @property
+    def offboard_active(self) -> bool:
+        """The companion's setpoints are what is flown now (OFFBOARD, no failsafe)."""
+        return self.nav == OFFBOARD
+
+    @property
+    def flies_itself(self) -> bool:
+        """Armed in an AUTO mode: no setpoint is due (docs/design.md §10)."""
+        return self.armed and self.nav[0] == MAIN_AUTO
+
+    def set_custom_mode(self, t_s: float, value: int) -> int:
+        """SET_MODE's custom_mode (main << 16 | sub << 24)."""
+        return self.set_mode(t_s, *decode_custom_mode(value))
+
+    def return_to_launch(self, t_s: float) -> int:
+        return self.set_mode(t_s, MAIN_AUTO, SUB_RTL)
+
+    @property
     def landed_state(self) -> int:
         if self.landed:
             return LANDED_ON_GROUND
@@ -281,22 +294,19 @@ class Autopilot:
         if not use_att and not use_rates:
             return self._reject("no attitude and no rates")
         if use_att:
-            if not _finite(q):
-                return self._reject("non-finite quaternion")
-            n = math.sqrt(sum(c * c for c in q))
-            if abs(n - 1.0) > QUAT_NORM_TOL:
-                return self._reject(f"quaternion norm {n:.4g}")
+            fault = quaternion_fault(q)
+            if fault:
+                return self._reject(fault)
         rr = [0.0 if type_mask & bit else float(rates[i])
               for i, bit in enumerate((TM_ROLL_RATE, TM_PITCH_RATE, TM_YAW_RATE))]
-        if not _finite(rr):
-            return self._reject("non-finite body rate")
-        if any(abs(r) > RATE_ABS_MAX for r in rr):
-            return self._reject("body rate out of range")
+        fault = rates_fault(rr)
+        if fault:
+            return self._reject(fault)
         thrust_norm = self.sp_thrust_norm
         if not type_mask & TM_THROTTLE:
             if type_mask & TM_THRUST_BODY:
                 tb = tuple(thrust_body or (0.0, 0.0, 0.0))
-                if not _finite(tb):
+                if not finite(tb):
                     return self._reject("non-finite thrust_body")
                 if not (-1.0 <= tb[2] <= 0.0 and abs(tb[0]) <= 1.0 and abs(tb[1]) <= 1.0):
                     return self._reject("thrust_body out of range")
@@ -331,7 +341,7 @@ class Autopilot:
         if group != 0:
             return self._reject(f"actuator group {group}")
         c = tuple(float(x) for x in controls[:4])
-        if not _finite(c):
+        if not finite(c):
             return self._reject("non-finite actuator control")
         if any(abs(x) > 1.0 for x in c[:3]) or not 0.0 <= c[3] <= 1.0:
             return self._reject("actuator control out of range")

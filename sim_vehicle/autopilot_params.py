@@ -182,15 +182,16 @@ def px4_loop_specs(vehicle: VehicleParams) -> dict[str, ParamSpec]:
     return specs
 
 
-def param_to_wire(kind: int, value: float) -> float:
-    """PX4 encodes integer parameters bytewise: the int32 bits carried in the float field."""
-    if kind == PARAM_INT32:
+def param_to_wire(kind: int, value: float, bytewise: bool = True) -> float:
+    """PX4 encodes integer parameters bytewise: the int32 bits carried in the float field;
+    ArduPilot (`bytewise` False) sends the value cast to float."""
+    if kind == PARAM_INT32 and bytewise:
         return struct.unpack("<f", struct.pack("<i", int(value)))[0]
     return float(value)
 
 
-def param_from_wire(kind: int, value: float) -> float:
-    if kind == PARAM_INT32:
+def param_from_wire(kind: int, value: float, bytewise: bool = True) -> float:
+    if kind == PARAM_INT32 and bytewise:
         if not math.isfinite(value):
             return value
         as_int = struct.unpack("<i", struct.pack("<f", value))[0]

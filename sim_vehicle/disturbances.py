@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control.params import check_nonnegative, check_positive, check_vec3
 from ude_offboard.control.vec import ZERO3, Vec3
 from ude_offboard.errors import ConfigError
@@ -99,12 +100,26 @@ class WindParams:
 
 
 def drag_force(w: WindParams, vel_ned_m_s: Vec3, wind_ned_m_s: Vec3) -> Vec3:
-    """Steady drag on the air-relative velocity (the formula Wind.force uses per step)."""
+    """Steady drag on the air-relative velocity (the formula Wind.force uses per step).
+    `w` is anything with the two drag coefficients; floats or arrays (a batch of vehicles)."""
     rx = vel_ned_m_s[0] - wind_ned_m_s[0]
     ry = vel_ned_m_s[1] - wind_ned_m_s[1]
     rz = vel_ned_m_s[2] - wind_ned_m_s[2]
-    k = w.drag_linear_n_s_m + w.drag_quadratic_n_s2_m2 * math.sqrt(rx * rx + ry * ry + rz * rz)
+    k = w.drag_linear_n_s_m + w.drag_quadratic_n_s2_m2 * ew.sqrt(rx * rx + ry * ry + rz * rz)
     return (-k * rx, -k * ry, -k * rz)
+
+
+def gust_coefficients(h: float, time_constant_s: float) -> tuple[float, float]:
+    """(e^{-h/T_g}, sqrt(1 - e^{-2h/T_g})) of the exact Gauss-Markov step (module docstring);
+    T_g a float or an array (a batch of vehicles)."""
+    a = ew.exp(-h / time_constant_s)
+    return a, ew.sqrt(ew.maximum(0.0, 1.0 - a * a))
+
+
+def gust_step(gust: Vec3, std: Vec3, a: float, b: float, normals: Vec3) -> Vec3:
+    """g_{k+1} = a g_k + b sigma n_k per axis, n_k standard normal draws."""
+    g, s, n = gust, std, normals
+    return (a * g[0] + b * s[0] * n[0], a * g[1] + b * s[1] * n[1], a * g[2] + b * s[2] * n[2])
 
 
 class Wind:
@@ -174,11 +189,8 @@ class Wind:
             return
         if h != self._h:
             self._h = h
-            self._a = math.exp(-h / self.params.gust_time_constant_s)
-            self._b = math.sqrt(max(0.0, 1.0 - self._a * self._a))
-        a, b, s, g = self._a, self._b, self._std, self.gust
-        n0, n1, n2 = self._normals()
-        self.gust = (a * g[0] + b * s[0] * n0, a * g[1] + b * s[1] * n1, a * g[2] + b * s[2] * n2)
+            self._a, self._b = gust_coefficients(h, self.params.gust_time_constant_s)
+        self.gust = gust_step(self.gust, self._std, self._a, self._b, self._normals())
         self._set_velocity()
 
     def force(self, vx: float, vy: float, vz: float) -> Vec3:

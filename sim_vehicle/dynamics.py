@@ -11,7 +11,9 @@ state is the centre of mass; inputs are held constant over one step (zero-order 
 
 Equations (1)-(4) are written once, in `_make_derivative`, on plain floats; `rk4_flat` is
 the classical RK4 combination unrolled over the 13 state scalars (about 8 us per step in
-CPython). Quaternions are renormalized after every step.
+CPython). Quaternions are renormalized after every step. Both take numpy arrays of shape
+(N,) in place of the floats (mass and inertia too): N vehicles in one call, as a campaign
+flies them (`make_derivative`, docs/design.md §14).
 
 Ground contact: the ground is the plane z = 0; the body never goes below it.
 - Touchdown (the step ends at z >= 0 moving down, or with the net vertical force not
@@ -33,6 +35,9 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.quaternion import Quat
 from ude_offboard.control.vec import ZERO3, Vec3
@@ -67,7 +72,7 @@ def inverse(a: Mat3) -> Mat3:
     c01 = a02 * a21 - a01 * a22
     c02 = a01 * a12 - a02 * a11
     det = a00 * c00 + a10 * c01 + a20 * c02
-    if det == 0.0:
+    if ew.any_(det == 0.0):
         raise ValueError("inertia matrix is singular")
     k = 1.0 / det
     return (
@@ -117,6 +122,12 @@ def _make_derivative(mass_kg: float, j: Mat3, j_inv: Mat3, g: float) -> Derivati
                 i20 * rx + i21 * ry + i22 * rz)
 
     return f
+
+
+def make_derivative(mass_kg: float, inertia_kg_m2: Mat3, gravity_m_s2: float) -> Derivative:
+    """Eqs (2)-(4) for these mass properties: floats (one vehicle) or arrays of shape (N,)
+    (N vehicles; a constant entry, e.g. a zero product of inertia, may stay a float)."""
+    return _make_derivative(mass_kg, inertia_kg_m2, inverse(inertia_kg_m2), gravity_m_s2)
 
 
 @dataclass(frozen=True)
@@ -222,7 +233,8 @@ def rk4_flat(f: Derivative, s: Flat, h: float, thrust: float, fx: float, fy: flo
     n1 = q1 + k * (r1 + 2.0 * (r2 + r3) + r4)
     n2 = q2 + k * (s1 + 2.0 * (s2 + s3) + s4)
     n3 = q3 + k * (t1 + 2.0 * (t2 + t3) + t4)
-    n = 1.0 / math.sqrt(n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3)
+    n = n0 * n0 + n1 * n1 + n2 * n2 + n3 * n3
+    n = 1.0 / (np.sqrt(n) if n.__class__ is np.ndarray else math.sqrt(n))
     return (
         x + k * (vx + 2.0 * (vx2 + vx3) + vx4),
         y + k * (vy + 2.0 * (vy2 + vy3) + vy4),

@@ -30,6 +30,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim_vehicle import autopilot as ap
+from sim_vehicle.ardupilot import CopterAutopilot
 from sim_vehicle.autopilot import Autopilot
 from sim_vehicle.clocks import Lockstep, Realtime
 from sim_vehicle.flight_stack import FlightStack, flight_stack
@@ -97,8 +98,9 @@ class SimVehicle:
     streams the per-tick messages every tick (200 Hz); "px4" starts at the rates PX4 v1.16
     used on its offboard link (ATTITUDE_QUATERNION and HIGHRES_IMU 50 Hz,
     LOCAL_POSITION_NED 30 Hz) until SET_MESSAGE_INTERVAL asks for more; None: the stack's.
-    `stack`: "mambo" (default: PX4 v1.13 rules, SET_ACTUATOR_CONTROL_TARGET taken) or "px4"
-    (`px4_version`, default 1.16.0), or a FlightStack (flight_stack.py). `signing_key`:
+    `stack`: "mambo" (default: PX4 v1.13 rules, SET_ACTUATOR_CONTROL_TARGET taken), "px4"
+    (`px4_version`, default 1.16.0) or "ardupilot" (ArduCopter 4.6.3: GUIDED_NOGPS, its
+    parameters, docs/px4-compat.md §14), or a FlightStack (flight_stack.py). `signing_key`:
     32 bytes, MAVLink 2 signing both ways (signing.py). `lock_peer`: hear and answer only
     the first peer that sends a valid frame (transport.py); by default anyone, as PX4.
     Use as a context manager, or start()/stop(). `snapshot()` and `counters()` are
@@ -139,7 +141,10 @@ class SimVehicle:
         self.lockstep_timeout_s = float(lockstep_timeout_s)
         self.on_tick = on_tick
         self.plant = Plant(self.vehicle, self.scenario, seed=self.seed)
-        self.autopilot = Autopilot(self.vehicle, params, stack=self.stack)
+        # The stack's state machine: PX4's rules, or ArduCopter's (docs/px4-compat.md §14).
+        self.autopilot: Autopilot | CopterAutopilot = (
+            CopterAutopilot(self.vehicle, params, stack=self.stack) if self.stack.ardupilot
+            else Autopilot(self.vehicle, params, stack=self.stack))
         self._was_armed = False  # armed at least once: disarmed after it, no setpoint is due
         self._lock = threading.RLock()
         self._counters = dict.fromkeys(COUNTER_NAMES, 0)
@@ -303,8 +308,7 @@ class SimVehicle:
             # is due, so lockstep does not wait for one (docs/design.md §10).
             a = self.autopilot
             self._was_armed = self._was_armed or a.armed
-            flies_itself = (a.armed and a.main_mode == ap.MAIN_AUTO) or (
-                self._was_armed and not a.armed)
+            flies_itself = a.flies_itself or (self._was_armed and not a.armed)
         return ATTITUDE_QUATERNION in due and not flies_itself
 
     def receive(self, timeout_s: float, stop_at_setpoint: bool) -> None:
@@ -323,7 +327,7 @@ class SimVehicle:
         with self._lock:
             p, a = self.plant, self.autopilot
             out = a.update(self.t_us * 1e-6, self.dt_s, p.sensors(), p.landed, p.held)
-            if p.awaiting_release_trigger and a.armed and a.mode_name == "OFFBOARD":
+            if p.awaiting_release_trigger and a.armed and a.offboard_active:
                 p.start_release_clock()
             self._output = out
             self._flush_events()
@@ -400,7 +404,7 @@ class SimVehicle:
             vel_ned_m_s=tr.vel_ned_m_s, q_wxyz=tr.q_wxyz, omega_frd_rad_s=tr.omega_frd_rad_s,
             armed=a.armed, mode=a.mode_name, main_mode=a.main_mode,
             sub_mode=a.sub_mode, custom_mode=a.custom_mode,
-            intended_mode=ap.mode_name(*a.intended), failsafe=a.failsafe,
+            intended_mode=a.intended_mode_name, failsafe=a.failsafe,
             landed=a.landed, held=self.plant.held, landed_state=a.landed_state,
             thrust_n=self._output.thrust_n, setpoint_rate_hz=self._sp_rate_hz,
             saturated=self.plant.saturated)

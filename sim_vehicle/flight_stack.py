@@ -1,4 +1,5 @@
-"""Which flight stack the simulated vehicle plays: the Mambo (PX4 v1.13 rules) or PX4 v1.14+.
+"""Which flight stack the simulated vehicle plays: the Mambo (PX4 v1.13 rules), PX4 v1.14+,
+or ArduCopter 4.6 (`ardupilot`: its own state machine, ardupilot.py; docs/px4-compat.md §14).
 
 What differs between the two (docs/px4-compat.md §2, §4, §5); each is only a default, also
 a parameter or an option:
@@ -12,6 +13,9 @@ a parameter or an option:
 - Telemetry: `mambo` streams the per-tick trio every tick (profile `sim`), one per control
   tick at most (`SIM_TLM_MAX_HZ` 0); `px4` starts at v1.16's unasked offboard-link rates
   (profile `px4`) and delivers at most 125 Hz (200 Hz asked on PX4 SITL's onboard link).
+- Identity and parameters: PX4 says MAV_AUTOPILOT_PX4 and encodes integer parameters
+  bytewise; `ardupilot` says MAV_AUTOPILOT_ARDUPILOTMEGA, reports ArduCopter's capability
+  bits and encodes every parameter as a plain float (PARAM_ENCODE_C_CAST).
 """
 
 from __future__ import annotations
@@ -29,7 +33,23 @@ PX4_DEFAULT_VERSION = (1, 16, 0)
 # SIM_OF_RATES: what the body rates of an attitude setpoint do (docs/px4-compat.md §5).
 RATES_FEED_FORWARD, RATES_SEPARATE = 0, 1
 PX4_TLM_MAX_HZ = 125.0  # measured: 200 Hz asked on v1.16 SITL's onboard link, ~125 Hz came
-STACK_NAMES = ("mambo", "px4")
+ARDUPILOT_VERSION = (4, 6, 3)  # the ArduCopter release measured (docs/px4-compat.md §14)
+STACK_NAMES = ("mambo", "px4", "ardupilot")
+# MAV_AUTOPILOT
+MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_PX4 = 3, 12
+# MAV_PROTOCOL_CAPABILITY bits.
+(CAP_MISSION_FLOAT, CAP_COMMAND_INT, CAP_PARAM_BYTEWISE, CAP_MISSION_INT, CAP_FTP,
+ CAP_SET_ATTITUDE_TARGET, CAP_SET_POSITION_LOCAL_NED, CAP_SET_POSITION_GLOBAL_INT, CAP_TERRAIN,
+ CAP_FLIGHT_TERMINATION, CAP_MAVLINK2, CAP_PARAM_C_CAST) = (
+    1, 8, 16, 4, 32, 64, 128, 256, 1024, 4096, 8192, 131072)
+PX4_CAPABILITIES = (CAP_MAVLINK2 | CAP_SET_ATTITUDE_TARGET | CAP_COMMAND_INT | CAP_PARAM_BYTEWISE
+                    | CAP_MISSION_INT)
+# ArduCopter's GCS_MAVLINK_Copter::capabilities() (read from its source) with the common
+# part of GCS_MAVLINK (MAVLink 2, C-cast parameters, FTP) and SITL's terrain.
+ARDUPILOT_CAPABILITIES = (
+    CAP_MISSION_FLOAT | CAP_MISSION_INT | CAP_COMMAND_INT | CAP_SET_POSITION_LOCAL_NED
+    | CAP_SET_POSITION_GLOBAL_INT | CAP_FLIGHT_TERMINATION | CAP_SET_ATTITUDE_TARGET
+    | CAP_TERRAIN | CAP_MAVLINK2 | CAP_PARAM_C_CAST | CAP_FTP)
 
 
 @dataclass(frozen=True)
@@ -39,10 +59,22 @@ class FlightStack:
     telemetry: str  # the default telemetry profile (telemetry.TELEMETRY_PROFILES)
     tlm_max_hz: float  # the default SIM_TLM_MAX_HZ (0: one per control tick)
     rates: int  # the default SIM_OF_RATES
+    mav_autopilot: int = MAV_AUTOPILOT_PX4  # HEARTBEAT.autopilot
+    capabilities: int = PX4_CAPABILITIES  # AUTOPILOT_VERSION.capabilities
+
+    @property
+    def ardupilot(self) -> bool:
+        return self.mav_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    @property
+    def param_bytewise(self) -> bool:
+        """Integer parameters carried bytewise in PARAM_VALUE's float (PX4), or as their
+        value cast to float (ArduPilot)."""
+        return bool(self.capabilities & CAP_PARAM_BYTEWISE)
 
     @property
     def accepts_actuator_target(self) -> bool:
-        return self.version < ACTUATOR_TARGET_DROPPED_IN
+        return not self.ardupilot and self.version < ACTUATOR_TARGET_DROPPED_IN
 
     @property
     def flight_sw_version(self) -> int:
@@ -52,7 +84,8 @@ class FlightStack:
 
     @property
     def label(self) -> str:
-        return f"{self.name} (PX4 v{'.'.join(map(str, self.version))})"
+        product = "ArduCopter" if self.ardupilot else "PX4"
+        return f"{self.name} ({product} v{'.'.join(map(str, self.version))})"
 
 
 def parse_version(text: str) -> tuple[int, int, int]:
@@ -67,7 +100,8 @@ def parse_version(text: str) -> tuple[int, int, int]:
 
 
 def flight_stack(name: str = "mambo", version: str | None = None) -> FlightStack:
-    """The stack `name` ("mambo" or "px4"); `version` (px4 only) as parse_version reads it."""
+    """The stack `name` ("mambo", "px4" or "ardupilot"); `version` (px4 only) as
+    parse_version reads it."""
     if name == "mambo":
         if version is not None:
             raise ValueError(f"px4 version: the mambo stack is PX4 v1.13, found {version!r}")
@@ -75,6 +109,14 @@ def flight_stack(name: str = "mambo", version: str | None = None) -> FlightStack
     if name == "px4":
         v = PX4_DEFAULT_VERSION if version is None else parse_version(version)
         return FlightStack("px4", v, "px4", PX4_TLM_MAX_HZ, RATES_SEPARATE)
+    if name == "ardupilot":
+        if version is not None:
+            raise ValueError(f"px4 version: the ardupilot stack is ArduCopter "
+                             f"{'.'.join(map(str, ARDUPILOT_VERSION))}, found {version!r}")
+        # 200 Hz of the per-tick trio delivered when asked (measured on 4.6.3 SITL): no cap.
+        return FlightStack("ardupilot", ARDUPILOT_VERSION, "ardupilot", 0.0,
+                           RATES_FEED_FORWARD, MAV_AUTOPILOT_ARDUPILOTMEGA,
+                           ARDUPILOT_CAPABILITIES)
     raise ValueError(f"stack: expected one of {list(STACK_NAMES)}, found {name!r}")
 
 

@@ -12,9 +12,9 @@ mission count, time sync, ping and the deprecated SET_MODE, as PX4 gives them
   AUTO.LAND). Where PX4 gives a value a meaning it is kept: NAV_TAKEOFF's NaN altitude means
   MIS_TAKEOFF_ALT, its param7 is AMSL (docs/px4-compat.md §3).
 - PARAM_REQUEST_LIST / _READ / PARAM_SET: the PARAM protocol over the autopilot's
-  parameter set, integers encoded bytewise; a PARAM_SET out of the parameter's range, or
-  of a safety parameter while armed, is refused: it answers with the unchanged value and a
-  STATUSTEXT (docs/px4-compat.md §8).
+  parameter set, integers encoded bytewise (PX4) or cast to float (ArduPilot); a PARAM_SET
+  out of the parameter's range, or of a safety parameter while armed, is refused: it
+  answers with the unchanged value and a STATUSTEXT (docs/px4-compat.md §8).
 - MISSION_REQUEST_LIST: no mission (count 0). TIMESYNC and PING requests are answered;
   SET_MODE switches modes as DO_SET_MODE does, without an ack (it has no command to
   acknowledge); HEARTBEAT needs nothing.
@@ -147,7 +147,7 @@ class GcsProtocol:
         if cmd == mavlink2.MAV_CMD_NAV_LAND:
             return a.land(t), None
         if cmd == mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return a.set_mode(t, ap.MAIN_AUTO, ap.SUB_RTL), None
+            return a.return_to_launch(t), None
         if cmd == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(p[0], p[1], t_us)
         if cmd == mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL:
@@ -201,7 +201,8 @@ class GcsProtocol:
         a = self._ap
         spec = a.specs[name]
         return mavlink2.MAVLink_param_value_message(
-            name.encode(), param_to_wire(spec.kind, a.params[name]), spec.kind,
+            name.encode(), param_to_wire(spec.kind, a.params[name], a.stack.param_bytewise),
+            spec.kind,
             len(self._param_names), self._param_names.index(name))
 
     def on_param_request_list(self, m: Message, t_us: int) -> None:
@@ -227,7 +228,7 @@ class GcsProtocol:
         spec = self._ap.specs.get(name)
         if spec is None:
             return
-        value = param_from_wire(spec.kind, m.param_value)
+        value = param_from_wire(spec.kind, m.param_value, self._ap.stack.param_bytewise)
         if self._ap.set_param(name, value):
             self._counters["params_set"] += 1
             if name == "SIM_TLM_MAX_HZ":
@@ -265,7 +266,7 @@ class GcsProtocol:
             return
         if m.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self._counters["commands"] += 1
-            if self._ap.set_mode(t_us * 1e-6, *ap.decode_custom_mode(m.custom_mode)) \
+            if self._ap.set_custom_mode(t_us * 1e-6, m.custom_mode) \
                     == ap.DENIED:  # no ack to carry it: counted
                 self._counters["commands_denied"] += 1
 

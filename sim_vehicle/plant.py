@@ -41,11 +41,29 @@ from sim_vehicle.sensors import Sensors, SensorSample
 from sim_vehicle.vehicle import NO_SATURATION, Mixer, Motors, Rotors, Saturation
 from ude_offboard.config import bundled_params
 from ude_offboard.control.params import VehicleParams
+from ude_offboard.control.types import Measurement
 from ude_offboard.control.vec import ZERO3, Vec3
 
 
 class Plant:
-    """The vehicle's physics, stepped by the autopilot once per control period."""
+    """The vehicle's physics, stepped once per control period (by the autopilot, or by any
+    controller of your own: no sockets, threads or clocks, so it is the fastest way to fly
+    the control core against the full simulated vehicle).
+
+        plant = Plant(params.vehicle, load_scenario(scenario_path("case2_wind")), seed=0)
+        cascade = Cascade(params)
+        meas = plant.measurement                # what the sensors read now, as a Measurement
+        cmd = cascade.update(dt_s, meas, ref)
+        plant.step(dt_s, cmd.thrust_n, cmd.torque_frd_nm)
+
+    `vehicle` is the nominal model the controller was designed for (default: the Mambo);
+    the scenario makes the true vehicle from it (payload, mass and inertia errors), adds
+    wind, injected forces and sensor noise. What can be read after each step: `sample` (the
+    sensors' SensorSample, stamped with the vehicle time), `measurement` (the same as the
+    control core's Measurement), `truth` (the exact state), `t_s`, `landed`, `saturated`.
+    Readings are properties like `Cascade.state`; `sensors()` is the older spelling of
+    `sample`, kept for the callers that use it.
+    """
 
     def __init__(self, vehicle: VehicleParams | None = None, scenario: Scenario | None = None,
                  seed: int = 0) -> None:
@@ -151,8 +169,18 @@ class Plant:
     def wind_ned_m_s(self) -> Vec3:
         return self.wind.velocity_ned_m_s
 
-    def sensors(self) -> SensorSample:
+    @property
+    def sample(self) -> SensorSample:
         """The sample taken at the end of the last step (noise/bias/delay per scenario)."""
+        return self._sample
+
+    @property
+    def measurement(self) -> Measurement:
+        """`sample` as the control core's Measurement (what `Cascade.update` takes)."""
+        return self._sample.to_measurement()
+
+    def sensors(self) -> SensorSample:
+        """The same as `sample` (the method form the autopilot and telemetry call)."""
         return self._sample
 
     def step(self, dt_s: float, thrust_n: float, torque_frd_nm: Sequence[float]) -> None:

@@ -30,18 +30,30 @@ import numpy as np
 from sim_vehicle.estimator import ESTIMATORS, MODELS, EstimateErrors
 from ude_offboard.control.params import check_nonnegative
 from ude_offboard.control.quaternion import Quat
+from ude_offboard.control.types import Measurement
 from ude_offboard.control.vec import ZERO3, Vec3
 from ude_offboard.errors import ConfigError
 
 
 @dataclass(frozen=True, slots=True)
 class SensorSample:
+    """One sample of what the vehicle senses, stamped with the vehicle time t_s (s).
+
+    The fields after t_s are those of the control core's `Measurement`, with the same names,
+    units and frames (NED position and velocity, body FRD rates and specific force, the
+    body -> NED quaternion scalar first), so `to_measurement()` is the one conversion."""
+
     t_s: float
     pos_ned_m: Vec3
     vel_ned_m_s: Vec3
     q_wxyz: Quat
     omega_frd_rad_s: Vec3
     accel_frd_m_s2: Vec3
+
+    def to_measurement(self) -> Measurement:
+        """The sample as the cascade's input (`Cascade.update(dt_s, meas, ref)`)."""
+        return Measurement(self.pos_ned_m, self.vel_ned_m_s, self.q_wxyz,
+                           self.omega_frd_rad_s, self.accel_frd_m_s2)
 
 
 def _vec3(key: str, value: object) -> Vec3:

@@ -8,9 +8,10 @@ lockstep companion answers), all stamped with the same vehicle time. SET_MESSAGE
 changes a rate, 0 restores the profile's default and -1 turns a stream off. Two profiles:
 "sim" sends the trio every tick; "px4" starts at the rates PX4 v1.16 SITL used on its
 offboard link before any SET_MESSAGE_INTERVAL (measured), so a companion must ask for more.
-No stream goes out faster than SIM_TLM_MAX_HZ (the flight stack's achievable rate: PX4
-SITL's onboard link delivered about 125 Hz when asked for 200; docs/px4-compat.md §4).
-No message carries wall-clock time.
+"ardupilot" is "sim" without EXTENDED_SYS_STATE, which ArduCopter never sent (measured;
+docs/px4-compat.md §14). No stream goes out faster than SIM_TLM_MAX_HZ (the flight stack's
+achievable rate: PX4 SITL's onboard link delivered about 125 Hz when asked for 200;
+docs/px4-compat.md §4). No message carries wall-clock time.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sim_vehicle import autopilot as ap
 from sim_vehicle.autopilot import Autopilot
 from sim_vehicle.onboard_control import yaw_of
 from sim_vehicle.plant import Plant
@@ -45,11 +45,6 @@ SENSORS = (mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENS
            | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink2.MAV_SYS_STATUS_GEOFENCE
            | mavlink2.MAV_SYS_STATUS_AHRS | mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
            | mavlink2.MAV_SYS_STATUS_PREARM_CHECK)
-CAPABILITIES = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
-                | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
 
 HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
 HIGHRES_IMU = mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU
@@ -80,7 +75,11 @@ DEFAULT_INTERVALS_US: dict[int, int | None] = {
 PX4_ONBOARD_INTERVALS_US: dict[int, int | None] = {
     **DEFAULT_INTERVALS_US, ATTITUDE_QUATERNION: 20_000, HIGHRES_IMU: 20_000,
     LOCAL_POSITION_NED: 33_333}
-TELEMETRY_PROFILES = {"sim": DEFAULT_INTERVALS_US, "px4": PX4_ONBOARD_INTERVALS_US}
+EXTENDED_SYS_STATE = mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+ARDUPILOT_INTERVALS_US: dict[int, int | None] = {
+    k: v for k, v in DEFAULT_INTERVALS_US.items() if k != EXTENDED_SYS_STATE}
+TELEMETRY_PROFILES = {"sim": DEFAULT_INTERVALS_US, "px4": PX4_ONBOARD_INTERVALS_US,
+                      "ardupilot": ARDUPILOT_INTERVALS_US}
 
 
 class Streams:
@@ -205,6 +204,8 @@ class Telemetry:
             mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self.extended_sys_state,
             mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION: self.hil_state_quaternion,
         }
+        if autopilot.stack.ardupilot:  # never sent by ArduCopter, not even on request
+            del self._builders[EXTENDED_SYS_STATE]
 
     def message(self, mid: int, t_us: int) -> Message | None:
         """Message `mid` now, or None for one the vehicle does not send."""
@@ -213,18 +214,14 @@ class Telemetry:
 
     def heartbeat(self, t_us: int) -> Message:
         a = self._ap
-        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | a.mode_flags
         if a.armed:
             base |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        if a.nav[0] == ap.MAIN_AUTO:
-            base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
-        elif a.nav[0] in (ap.MAIN_POSCTL, ap.MAIN_ALTCTL, ap.MAIN_OFFBOARD):
-            base |= mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
         status = mavlink2.MAV_STATE_ACTIVE if a.armed else mavlink2.MAV_STATE_STANDBY
         if a.failsafe:
             status = mavlink2.MAV_STATE_CRITICAL
         return mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base, a.custom_mode,
+            mavlink2.MAV_TYPE_QUADROTOR, a.stack.mav_autopilot, base, a.custom_mode,
             status, 3)
 
     def sys_status(self, t_us: int) -> Message:
@@ -292,7 +289,7 @@ class Telemetry:
         a = self._ap
         q, r = a.target_q, a.target_rates
         return mavlink2.MAVLink_attitude_target_message(
-            _ms(t_us), a.sp_type_mask if a.nav == ap.OFFBOARD else 0, q, r[0], r[1], r[2],
+            _ms(t_us), a.sp_type_mask if a.offboard_active else 0, q, r[0], r[1], r[2],
             a.target_thrust_norm)
 
     def highres_imu(self, t_us: int) -> Message:
@@ -332,5 +329,5 @@ class Telemetry:
 
     def autopilot_version(self, t_us: int) -> Message:
         return mavlink2.MAVLink_autopilot_version_message(
-            CAPABILITIES, self._ap.stack.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-            0, 0, VEHICLE_UID, [0] * 18)
+            self._ap.stack.capabilities, self._ap.stack.flight_sw_version, 0, 0, 0, [0] * 8,
+            [0] * 8, [0] * 8, 0, 0, VEHICLE_UID, [0] * 18)

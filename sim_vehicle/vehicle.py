@@ -33,6 +33,10 @@ only a command that cannot be realised goes through steps 1-3.
 Motors: a first-order lag per rotor, dT/dt = (T_cmd - T) / tau_m (tau_m =
 `motor_time_constant_s`), integrated exactly for a command held over a step.
 
+Batches: `Mixer.mix` and `motor_lag_factor` take numpy arrays of shape (N,) in place of
+floats (N vehicles, docs/design.md §14); the priority steps then act per element, and the
+Saturation's flags are masks.
+
 Any vehicle: every number here comes from the `[vehicle]` table of a config file (the same
 file the companion flies with: `vehicle_from_config`), e.g. the Mambo of configs/mambo.toml
 or PX4's SIH quadrotor of configs/px4_sih_quadx.toml.
@@ -44,7 +48,10 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ude_offboard.config import bundled_config, read_toml
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control.params import VehicleParams, record_from_table
 from ude_offboard.control.vec import Vec3
 
@@ -133,6 +140,8 @@ class Mixer:
         p = 0.25 * torque_frd_nm[1] / self.a
         y = 0.25 * torque_frd_nm[2] / self.k
         c = 0.25 * thrust_n
+        if c.__class__ is np.ndarray:
+            return self._mix_batch(c, r, p, y)
         if not (math.isfinite(c) and math.isfinite(r) and math.isfinite(p) and math.isfinite(y)):
             return (lo, lo, lo, lo), Saturation(True, True, True)
         # Roll/pitch parts per rotor: (-r + p, r - p, r + p, -r - p).
@@ -154,20 +163,54 @@ class Mixer:
             c, sat_t = c_lo, True
         elif c > c_hi:
             c, sat_t = c_hi, True
-        b1, b2, b3, b4 = c + d1, c - d1, c + d2, c - d2
-        # Yaw headroom: rotors 1, 2 take +y, rotors 3, 4 take -y.
-        y_hi = min(hi - b1, hi - b2, b3 - lo, b4 - lo)
-        y_lo = max(lo - b1, lo - b2, b3 - hi, b4 - hi)
-        sat_y = False
-        if y > y_hi:
-            y, sat_y = max(y_hi, 0.0), True
-        elif y < y_lo:
-            y, sat_y = min(y_lo, 0.0), True
-        out = (b1 + y, b2 + y, b3 - y, b4 - y)
-        out = tuple(hi if v > hi else lo if v < lo else v for v in out)  # rounding only
+        out, sat_y = self._yaw_into_headroom(c, d1, d2, y)
         if sat_rp or sat_t or sat_y:
             return out, Saturation(sat_rp, sat_t, sat_y)  # type: ignore[return-value]
         return out, NO_SATURATION  # type: ignore[return-value]
+
+    def _yaw_into_headroom(self, c: float, d1: float, d2: float, y: float
+                           ) -> tuple[Rotors, bool]:
+        """Step 3 of the priority (module docstring): floats or arrays."""
+        lo, hi = self.t_min, self.t_max
+        b1, b2, b3, b4 = c + d1, c - d1, c + d2, c - d2
+        # Yaw headroom: rotors 1, 2 take +y, rotors 3, 4 take -y.
+        mn, mx = ew.minimum, ew.maximum
+        y_hi = mn(mn(hi - b1, hi - b2), mn(b3 - lo, b4 - lo))
+        y_lo = mx(mx(lo - b1, lo - b2), mx(b3 - hi, b4 - hi))
+        above, below = y > y_hi, y < y_lo
+        y = ew.where(above, mx(y_hi, 0.0), ew.where(below, mn(y_lo, 0.0), y))
+        out = (b1 + y, b2 + y, b3 - y, b4 - y)
+        out = tuple(ew.clip(v, lo, hi) for v in out)  # rounding only
+        return out, above | below  # type: ignore[return-value]
+
+    def _mix_batch(self, c: np.ndarray, r: np.ndarray, p: np.ndarray, y: np.ndarray
+                   ) -> tuple[Rotors, Saturation]:
+        """`mix` for N vehicles: each branch of the priority as a per-element selection."""
+        lo, hi = self.t_min, self.t_max
+        span = hi - lo
+        d1 = p - r
+        d2 = p + r
+        exact = (c + d1 + y, c - d1 + y, c + d2 - y, c - d2 - y)
+        fits = ((np.minimum(np.minimum(exact[0], exact[1]), np.minimum(exact[2], exact[3])) >= lo)
+                & (np.maximum(np.maximum(exact[0], exact[1]),
+                              np.maximum(exact[2], exact[3])) <= hi))
+        if fits.all():
+            return exact, Saturation(fits ^ True, fits ^ True, fits ^ True)
+        half = np.maximum(abs(d1), abs(d2))
+        sat_rp = 2.0 * half > span
+        s = np.where(sat_rp, 0.5 * span / np.where(sat_rp, half, 1.0), 1.0)
+        d1, d2 = d1 * s, d2 * s
+        half = np.where(sat_rp, 0.5 * span, half)
+        c_lo, c_hi = lo + half, hi - half
+        sat_t = (c < c_lo) | (c > c_hi)
+        c = np.minimum(np.maximum(c, c_lo), c_hi)
+        out, sat_y = self._yaw_into_headroom(c, d1, d2, y)
+        bad = ~np.isfinite(c + r + p + y)  # as `mix`: every rotor at its minimum
+        rotors = tuple(np.where(bad, lo, np.where(fits, e, v)) for e, v in zip(exact, out,
+                                                                           strict=True))
+        keep = fits ^ True
+        return rotors, Saturation((sat_rp & keep) | bad, (sat_t & keep) | bad,  # type: ignore[return-value]
+                                  (sat_y & keep) | bad)
 
     def clip(self, rotors: Rotors) -> tuple[Rotors, Saturation]:
         """Directly commanded rotor thrusts clipped to [min, max] (NaN -> min)."""
@@ -176,6 +219,22 @@ class Mixer:
         if out != tuple(rotors):
             return out, Saturation(rotor=True)  # type: ignore[return-value]
         return out, NO_SATURATION  # type: ignore[return-value]
+
+
+def motor_lag_factor(h: float, tau_s: float) -> float:
+    """1 - exp(-h / tau_m): the fraction of the way to its command a rotor covers in h
+    (1 for no lag, tau_m <= 0); tau_m a float or an array."""
+    if tau_s.__class__ is np.ndarray:
+        lagged = tau_s > 0.0
+        return np.where(lagged, 1.0 - np.exp(-h / np.where(lagged, tau_s, 1.0)), 1.0)
+    return 1.0 if tau_s <= 0.0 else 1.0 - math.exp(-h / tau_s)
+
+
+def motor_lag_step(thrusts: Rotors, cmd: Rotors, a: float) -> Rotors:
+    """The exact first-order step of every rotor toward its held command."""
+    t1, t2, t3, t4 = thrusts
+    c1, c2, c3, c4 = cmd
+    return (t1 + a * (c1 - t1), t2 + a * (c2 - t2), t3 + a * (c3 - t3), t4 + a * (c4 - t4))
 
 
 class Motors:
@@ -191,13 +250,9 @@ class Motors:
         """Fraction of the remaining step a rotor covers in h: 1 - exp(-h / tau_m)."""
         if h != self._h:
             self._h = h
-            self._alpha = 1.0 if self.tau_s <= 0.0 else 1.0 - math.exp(-h / self.tau_s)
+            self._alpha = motor_lag_factor(h, self.tau_s)
         return self._alpha
 
     def update(self, h: float, cmd: Rotors) -> Rotors:
-        a = self.alpha(h)
-        t1, t2, t3, t4 = self.thrusts_n
-        c1, c2, c3, c4 = cmd
-        self.thrusts_n = (t1 + a * (c1 - t1), t2 + a * (c2 - t2), t3 + a * (c3 - t3),
-                          t4 + a * (c4 - t4))
+        self.thrusts_n = motor_lag_step(self.thrusts_n, cmd, self.alpha(h))
         return self.thrusts_n

@@ -3,13 +3,16 @@
 Every import counts: module level, inside functions and under TYPE_CHECKING. The layers, each
 importing only those before it:
 
-    errors (and the package itself) < control < config < link, log < flight < analysis < cli
+    errors (and the package itself) < control < config < link, log < flight, campaign
+    < analysis < cli
 
-link and log are siblings and import neither each other. Only `ude_offboard/flight/
-simulated.py` imports `sim_vehicle`, and `sim_vehicle` imports only the control core, config
-and errors of `ude_offboard`. The one exception: `ude_offboard/control/__init__.py` re-exports
-`load_params` from config for the fixed API. No cycle between any two project modules. The
-control core imports no I/O: sockets, clocks, files, threads, MAVLink or MCAP.
+link and log are siblings and import neither each other, nor do flight and campaign. Only
+`ude_offboard/flight/simulated.py` (a flight over loopback UDP) and `ude_offboard/campaign/
+batch.py` (a campaign's in-process plant) import `sim_vehicle`, and `sim_vehicle` imports
+only the control core, config and errors of `ude_offboard`. The one exception:
+`ude_offboard/control/__init__.py` re-exports `load_params` from config for the fixed API.
+No cycle between any two project modules. The control core imports no I/O: sockets, clocks,
+files, threads, MAVLink or MCAP.
 """
 
 from __future__ import annotations
@@ -29,10 +32,11 @@ RANKS = {
     "ude_offboard.link": 3,
     "ude_offboard.log": 3,
     "ude_offboard.flight": 4,
+    "ude_offboard.campaign": 4,
     "ude_offboard.analysis": 5,
     "ude_offboard.cli": 6,
 }
-SIM_IMPORTER = "ude_offboard.flight.simulated"
+SIM_IMPORTERS = ("ude_offboard.flight.simulated", "ude_offboard.campaign.batch")
 SIM_MAY_IMPORT = ("ude_offboard.control", "ude_offboard.config", "ude_offboard.errors")
 EXCEPTION = ("ude_offboard.control", "ude_offboard.config")
 CONTROL_FORBIDDEN = {"socket", "time", "os", "pathlib", "io", "pymavlink", "mcap", "threading",
@@ -181,11 +185,12 @@ def test_every_arrow_points_down_the_layers() -> None:
     assert not bad, "imports pointing up or across the layers: " + ", ".join(sorted(bad))
 
 
-def test_only_flight_simulated_imports_sim_vehicle() -> None:
+def test_only_the_two_simulation_edges_import_sim_vehicle() -> None:
     bad = [f"{n} -> {t}" for n, ts in project_edges().items() if n.startswith("ude_offboard")
-           for t in ts if t.startswith("sim_vehicle") and n != SIM_IMPORTER]
+           for t in ts if t.startswith("sim_vehicle") and n not in SIM_IMPORTERS]
     assert not bad, bad
-    assert any(t.startswith("sim_vehicle") for t in project_edges()[SIM_IMPORTER])
+    for importer in SIM_IMPORTERS:
+        assert any(t.startswith("sim_vehicle") for t in project_edges()[importer])
 
 
 def test_sim_vehicle_imports_only_control_config_and_errors() -> None:

@@ -87,3 +87,31 @@ def test_anti_windup_freezes_integrals_while_limited():
     assert ude.integral[0] == pytest.approx(0.1 * (9.81 * 0.57735 - 2.0), rel=2e-2)
     ude.update(0.005, Measurement(pos_ned_m=(0.0, 0.0, 50.0)), ref)  # huge climb demand
     assert ude.thrust_limited
+
+
+def test_a_biased_velocity_estimate_gives_the_predicted_steady_offset():
+    """docs/design.md §3.1: with the velocity estimate off by b while the position is right,
+    (12) settles where w = K1 xi_e + K2 v_e = 0 with v_e = -b: xi_e = (K2 / K1) b. The law
+    keeps the paper's form and trusts the flight stack's estimate (the decision there)."""
+    from harness import ClosedLoop
+
+    from ude_offboard.control.cascade import Cascade
+
+    params = bundled_params("default")
+    bias = (0.018, -0.018, 0.01)  # m/s, as measured on ArduPilot SITL horizontally
+
+    class BiasedVelocity:
+        def __init__(self) -> None:
+            self.inner = Cascade(params)
+
+        def update(self, dt_s, meas, ref):
+            v = meas.vel_ned_m_s
+            return self.inner.update(dt_s, replace(
+                meas, vel_ned_m_s=(v[0] + bias[0], v[1] + bias[1], v[2] + bias[2])), ref)
+
+    sim = ClosedLoop(params, controller=BiasedVelocity())
+    log = sim.run(8.0, lambda t, m: Reference(pos_ned_m=(0.0, 0.0, -1.0)))
+    k1, k2 = params.position.k1, params.position.k2
+    p, r = log.pos[-1], log.pos_ref[-1]
+    for i in range(3):
+        assert p[i] - r[i] == pytest.approx(-(k2[i] / k1[i]) * bias[i], rel=0.02, abs=2e-5)

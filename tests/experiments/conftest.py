@@ -27,8 +27,18 @@ def case1(tmp_path_factory: pytest.TempPathFactory) -> ExperimentResult:
 
 
 @pytest.fixture(scope="session")
-def case2(tmp_path_factory: pytest.TempPathFactory) -> ExperimentResult:
-    return _run(tmp_path_factory.mktemp("case2"), "case2")
+def case2_progress(tmp_path_factory: pytest.TempPathFactory
+                   ) -> tuple[ExperimentResult, list[tuple[str, str]]]:
+    """Case II with what its `progress` callback was given: (flight, status line) pairs."""
+    lines: list[tuple[str, str]] = []
+    res = _run(tmp_path_factory.mktemp("case2"), "case2",
+               progress=lambda flight, line: lines.append((flight, line)))
+    return res, lines
+
+
+@pytest.fixture(scope="session")
+def case2(case2_progress: tuple[ExperimentResult, list[tuple[str, str]]]) -> ExperimentResult:
+    return case2_progress[0]
 
 
 @pytest.fixture(scope="session")

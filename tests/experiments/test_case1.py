@@ -62,6 +62,10 @@ def test_table_gives_time_to_level_altitude_lost_and_table2(case1) -> None:
     w = t2["window_s"]
     assert w[1] - w[0] == pytest.approx(CASE1_WINDOW_AFTER_LAUNCH_S[1]
                                         - CASE1_WINDOW_AFTER_LAUNCH_S[0], abs=0.01)
+    # The table's mission-time window is the report's for the same records.
+    assert m["window_mission_s"] == pytest.approx(t2["window_mission_s"], abs=1e-9)
+    assert m["window_mission_s"][0] == pytest.approx(
+        m["launch_t_mission_s"] + CASE1_WINDOW_AFTER_LAUNCH_S[0], abs=1e-9)
     assert t2["samples"] >= 0.99 * 20 * 200
     for v in t2["rmse_pos_m"] + t2["rmse_att_vs_qm_deg"] + t2["rmse_att_vs_qr_deg"]:
         assert math.isfinite(v) and v >= 0.0

@@ -62,6 +62,9 @@ def test_case1_metrics_on_a_synthetic_toss() -> None:
     assert m["altitude_lost_m"] > 0.0
     assert m["tilt_at_launch_deg"] > 100
     assert m["window_after_launch_s"] == list(CASE1_WINDOW_AFTER_LAUNCH_S)
+    # The same window in mission time (the one time base of every table the CLI prints).
+    assert m["window_mission_s"] == pytest.approx(
+        [m["launch_t_mission_s"] + w for w in CASE1_WINDOW_AFTER_LAUNCH_S], abs=1e-9)
     assert m["table2"]["samples"] > 0
 
 

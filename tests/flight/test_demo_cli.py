@@ -76,7 +76,8 @@ def test_fly_without_a_vehicle_is_a_link_error(tmp_path: Path) -> None:
                         "--setup-timeout", "1.5", "--log", str(log)],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 3, p.stdout + p.stderr
-    assert "no vehicle heard" in p.stdout
+    # A link error, as the other link errors: on stderr, with nothing on stdout.
+    assert "link error: no vehicle heard" in p.stderr and p.stdout == ""
 
 
 def test_bad_inputs_are_usage_errors_and_leave_logs_alone(tmp_path: Path) -> None:

@@ -81,7 +81,7 @@ def vehicle_port() -> Iterator[tuple[int, Proc]]:
 def _companion(port: int, log: Path, duration_s: float) -> Proc:
     return Proc([sys.executable, "-m", "ude_offboard.cli", "fly", "--connect",
                  f"udpin:127.0.0.1:{port}", "--mission", "hover", "--output", "attitude",
-                 "--duration", str(duration_s), "--log", str(log)])
+                 "--duration", str(duration_s), "--log", str(log), "--verbose"])
 
 
 def test_realtime_hover_between_processes(vehicle_port, tmp_path) -> None:

@@ -67,8 +67,15 @@ class FakeVehicle:
     commands: list[tuple[float, Any]] = field(default_factory=list)
     setpoints: list[tuple[float, Any]] = field(default_factory=list)
     intervals: dict[int, float] = field(default_factory=dict)
+    # Parameters answered by PARAM_VALUE (None: ArduPilot's setpoint parameters as needed);
+    # answer_params False: no PARAM_VALUE at all; take_sets False: PARAM_SET ignored.
+    params: dict[str, float] | None = None
+    answer_params: bool = True
+    take_sets: bool = True
 
     def __post_init__(self) -> None:
+        if self.params is None:
+            self.params = {"GUID_OPTIONS": 8.0, "ATC_ANGLE_BOOST": 0.0}
         self.wire = Wire(self.sysid, self.compid)
         if self.custom_mode < 0:
             self.custom_mode = PX4_POSCTL if self.flavour == "px4" else AP_STABILIZE
@@ -122,6 +129,16 @@ class FakeVehicle:
         if kind in ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET"):
             self.setpoints.append((now_s, msg))
             return []
+        if kind in ("PARAM_REQUEST_READ", "PARAM_SET"):
+            self.commands.append((now_s, msg))
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+            if kind == "PARAM_SET" and self.take_sets and name in self.params:
+                self.params[name] = float(msg.param_value)
+            if not self.answer_params or name not in self.params:
+                return []
+            return [self.wire(mavlink.MAVLink_param_value_message(
+                name.encode(), self.params[name], mavlink.MAV_PARAM_TYPE_INT32,
+                len(self.params), list(self.params).index(name)))]
         if kind != "COMMAND_LONG":
             return []
         self.commands.append((now_s, msg))

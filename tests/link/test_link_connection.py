@@ -219,3 +219,27 @@ def test_tcp_server_and_client():
             assert server.send(heartbeat(mavlink.MAV_TYPE_ONBOARD_CONTROLLER))
             back = client.recv(timeout_s=1.0)
             assert [m.type for m in back] == [mavlink.MAV_TYPE_ONBOARD_CONTROLLER]
+
+
+def test_serial_budget_refuses_a_baud_rate_too_slow_for_the_rates():
+    from ude_offboard.link.profiles import PX4
+    from ude_offboard.link.serial_budget import check_serial_budget, needed_baud
+
+    trio = PX4.telemetry
+    # The three messages' frames: 63 + 28 + 48 payload bytes + 12 framing each, 10 bits a byte.
+    assert needed_baud(trio, 200.0) == pytest.approx((63 + 28 + 48 + 36) * 200 * 10)
+    why = check_serial_budget(57600, trio, "attitude", 200.0, signed=False)
+    assert why is not None and "at 33 Hz at most" in why and "350 kbit/s" in why
+    assert check_serial_budget(921600, trio, "attitude", 200.0, signed=True) is None
+    assert check_serial_budget(57600, trio, "attitude", 30.0, signed=False) is None
+    # Signing adds 13 bytes a frame: 460800 still carries 200 Hz signed.
+    assert needed_baud(trio, 200.0, signed=True) - needed_baud(trio, 200.0) == 3 * 13 * 2000
+    assert check_serial_budget(460800, trio, "attitude", 200.0, signed=True) is None
+
+
+def test_fly_refuses_a_slow_serial_link_before_opening_it():
+    from ude_offboard.errors import ConfigError
+    from ude_offboard.flight import FlightSpec, fly
+
+    with pytest.raises(ConfigError, match="57600 baud carries"):
+        fly(FlightSpec(connect="/dev/ttyACM0,57600", mission="hover", output="attitude"))

@@ -388,8 +388,8 @@ def test_a_landing_that_never_disarms_is_not_confirmed():
     h.deliver(h.session.stop(h.now_s))
     h.run_until(lambda: h.session.state is S.STOPPED, 5.0)
     assert h.session.state is S.STOPPED
-    assert not h.session.disarm_seen
-    assert "within 2 s" in (h.session.landing_unconfirmed or "")
+    assert not h.session.landing.disarm_seen
+    assert "within 2 s" in (h.session.landing.unconfirmed or "")
 
 
 def test_stop_resends_land_until_heartbeat_shows_it():
@@ -403,7 +403,7 @@ def test_stop_resends_land_until_heartbeat_shows_it():
     assert len(h.sent_of("COMMAND_LONG", CMD_LAND)) >= 2
     assert "vehicle in AUTO.LAND: waiting for touchdown and disarm" in [
         e.text for e in h.session.events if e.kind == "stop"]
-    assert h.session.disarm_seen and h.session.landing_unconfirmed is None
+    assert h.session.landing.disarm_seen and h.session.landing.unconfirmed is None
 
 
 def test_stop_without_land_and_stop_before_arming():

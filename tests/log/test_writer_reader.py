@@ -52,8 +52,11 @@ def test_every_topic_is_written_and_read_back(flight: Path) -> None:
         "/mavlink/tx/SET_ATTITUDE_TARGET": 300,
         "/pose/actual": 300,
         "/pose/reference": 300,
-        "/tf": 2,  # first pose, then 1 Hz: 300 ticks = 1.5 s
+        # world -> ned with the first pose, then 1 Hz (300 ticks = 1.5 s: 2), and
+        # ned -> base_link, ned -> reference with every pose
+        "/tf": 2 + 300 + 300,
         "/ude/events": 3,
+        "/log": 3,  # the events again, as foxglove.Log
         "/ude/state": 300,
     }
     assert c.metadata["run"] == {"argv": "ude-offboard demo"}
@@ -354,7 +357,7 @@ def test_flush_policy_with_a_controlled_clock(tmp_path: Path) -> None:
     finally:
         log.close()
     c = read_log(path)
-    assert not c.truncated and c.recovered_messages == 10
+    assert not c.truncated and c.recovered_messages == 11  # 4 x 2 frames, state, event, /log
     assert [m.log_time_ns - T0_NS for m in c.frames("rx")] == [0, 1, 3, 4]
 
 

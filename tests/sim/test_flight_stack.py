@@ -41,9 +41,11 @@ def test_stacks_and_versions():
         with pytest.raises(ValueError):
             parse_version(bad)
     with pytest.raises(ValueError):
-        flight_stack("ardupilot")
+        flight_stack("betaflight")
     with pytest.raises(ValueError):
         flight_stack("mambo", "1.16")
+    with pytest.raises(ValueError):
+        flight_stack("ardupilot", "1.16")
 
 
 @pytest.mark.parametrize("stack,version,expected", [

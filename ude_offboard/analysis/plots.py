@@ -13,7 +13,9 @@ Per flight (`plot_log`, used by `ude-offboard report LOG --plots DIR`), against 
 Case III overlays (`plot_overlay`): both controllers over each other, UDE thick blue,
 hybrid thin red, as in Figs. 14 and 15.
 
-matplotlib is imported only when a figure is drawn, with the Agg backend (no display).
+matplotlib is imported only when a figure is drawn, with the Agg backend (no display). A log
+is read once (`report.read_flight` with `PLOT_FIELDS`; `report LOG --plots` shares that read
+with the report), and the Euler angles are converted for the whole flight in one array call.
 """
 
 from __future__ import annotations
@@ -25,11 +27,20 @@ from typing import Any
 
 import numpy as np
 
-from ude_offboard.analysis.report import euler_errors_deg
-from ude_offboard.control import quaternion as qm
+from ude_offboard.analysis.report import (
+    FlightLog,
+    euler_deg,
+    euler_errors_deg,
+    read_flight,
+)
 from ude_offboard.control.toss_recovery import STAGE_NAMES
 from ude_offboard.errors import ConfigError
-from ude_offboard.log import read_log
+
+# The /ude/state fields the figures read.
+PLOT_FIELDS: tuple[str, ...] = (
+    "t_mission_s", "active", "stage", "stage_name", "pos_ned_m", "pos_ref_ned_m", "q_wxyz",
+    "q_m_wxyz", "q_r_wxyz", "thrust_n", "torque_frd_nm",
+)
 
 FIG_SIZE_IN = (10.0, 7.0)
 DPI = 100
@@ -68,12 +79,11 @@ class _Series:
         self.q_r = np.array([r["q_r_wxyz"] for r in act], dtype=float).reshape(-1, 4)
         self.thrust = np.array([r["thrust_n"] for r in act], dtype=float)
         self.torque = np.array([r["torque_frd_nm"] for r in act], dtype=float).reshape(-1, 3)
-        self.euler = _euler_deg(self.q)
-        self.euler_r = _euler_deg(self.q_r)
+        self.euler = euler_deg(self.q)
+        self.euler_r = euler_deg(self.q_r)
         self.toss = "launch detection" in self.stage_name
         self.err_pos = self.pos_ref - self.pos
-        self.err_att = euler_errors_deg(self.q.tolist(), self.q_m.tolist()) if self.n else \
-            np.zeros((0, 3))
+        self.err_att = euler_errors_deg(self.q, self.q_m)
 
     def stage_starts(self) -> list[tuple[int, float]]:
         out: list[tuple[int, float]] = []
@@ -87,12 +97,6 @@ class _Series:
     def first_time_of_stage(self, k: int) -> float:
         idx = np.nonzero(self.stage >= k)[0]
         return float(self.t[idx[0]]) if idx.size else math.inf
-
-
-def _euler_deg(q: np.ndarray) -> np.ndarray:
-    if not len(q):
-        return np.zeros((0, 3))
-    return np.degrees(np.array([qm.to_euler_zyx(tuple(a)) for a in q]))
 
 
 def _mark_stages(ax: Any, s: _Series, label: bool) -> None:
@@ -227,14 +231,19 @@ def plot_records(records: Sequence[Mapping[str, Any]], out_dir: str | Path, stem
     ]
 
 
+def plot_flight(flight: FlightLog, out_dir: str | Path) -> list[Path]:
+    """The per-flight figures of a log read by `report.read_flight` with `PLOT_FIELDS`
+    (`ude-offboard report LOG --plots DIR`)."""
+    stem = Path(flight.contents.path).stem
+    cfg = flight.contents.metadata_json("config") or {}
+    return plot_records(flight.records, out_dir, stem,
+                        f"[{stem}, {cfg.get('controller', '?')}]")
+
+
 def plot_log(log_path: str | Path, out_dir: str | Path) -> list[Path]:
-    """The per-flight figures of a log (`ude-offboard report LOG --plots DIR`)."""
+    """The per-flight figures of a log file."""
     _pyplot()
-    contents = read_log(str(log_path))
-    records = contents.state_records()
-    cfg = contents.metadata_json("config") or {}
-    title = f"[{Path(log_path).stem}, {cfg.get('controller', '?')}]"
-    return plot_records(records, out_dir, Path(log_path).stem, title)
+    return plot_flight(read_flight(str(log_path), PLOT_FIELDS), out_dir)
 
 
 def plot_overlay(flights: Mapping[str, Sequence[Mapping[str, Any]]], out_dir: str | Path,
@@ -313,10 +322,10 @@ def plot_experiment(res: Any, out_dir: str | Path) -> list[Path]:
     paths: list[Path] = []
     by_scenario: dict[str, dict[str, Any]] = {}
     for info in res.flights.values():
-        paths += plot_log(info["log"], out)
+        flight = read_flight(str(info["log"]), PLOT_FIELDS)  # once per log
+        paths += plot_flight(flight, out)
         if res.case == "case3":
-            by_scenario.setdefault(info["scenario"], {})[info["controller"]] = \
-                read_log(str(info["log"])).state_records()
+            by_scenario.setdefault(info["scenario"], {})[info["controller"]] = flight.records
     for sc, flights in by_scenario.items():
         per = res.metrics.get("per_flight", {}).get(f"ude_{sc}", {})
         step = per.get("step_t_mission_s") if sc.endswith("coin_step") else None

@@ -10,6 +10,19 @@ fields), the send times of the setpoints and the logged events. Metrics:
 - failsafe, mode-drop and stage events.
 The default window is the mission proper: the records after the flight plan's take-off,
 settle and ramp stages (or all active records for missions without them).
+
+One time base: mission time, the seconds since the session became ACTIVE (armed and in
+OFFBOARD: the runner's mission clock, `t_mission_s`, docs/design.md §10), for the window,
+the stages and the events, with the vehicle time (`t_s`, since boot) beside it. `build_report`
+takes its window in vehicle time (the experiments compute theirs so); `report_from_flight`
+takes the user's in mission time. The events' own `t_s` is the session's clock (the wall
+clock against a real vehicle); their vehicle time is found from their log time and the state
+records' (the vehicle time of the last record logged before the event plus the log time
+since), so a fail-stop is listed at the mission second it happened.
+
+Reading (`read_flight`): the log once, only `/ude/state` and `/ude/events`, and of each state
+record only the fields the report (and, for `--plots`, the figures) use: a 60 s lockstep log
+reports in under a second (docs/design.md §6).
 """
 
 from __future__ import annotations
@@ -18,6 +31,7 @@ import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -25,11 +39,23 @@ from ude_offboard.control import quaternion as qm
 from ude_offboard.control.sequence import PREPARATION_STAGES
 from ude_offboard.flight.verdict import VERDICT_EVENT, VerdictTracker
 from ude_offboard.link.session import FAULT_EVENTS
-from ude_offboard.log import read_log
+from ude_offboard.log import EVENTS_TOPIC, STATE_TOPIC, read_log
+from ude_offboard.log.reader import FlightLogContents
+from ude_offboard.log.ulog_import import with_onboard_estimate
+
+# The /ude/state fields the report reads (read_flight decodes only these).
+REPORT_FIELDS: tuple[str, ...] = (
+    "t_s", "t_mission_s", "active", "stage_name", "sent", "latency_s", "pos_ned_m",
+    "pos_ref_ned_m", "q_wxyz", "q_m_wxyz", "q_r_wxyz",
+)
 
 
 @dataclass(frozen=True)
 class FlightReport:
+    """Times in mission time (s since ACTIVE) unless named _vehicle_. ``events``: the logged
+    events ({kind, text, t_s: the session's clock}) with ``t_vehicle_s`` and ``t_mission_s``
+    where the log gives them."""
+
     window_s: tuple[float, float]
     samples: int
     rmse_pos_m: tuple[float, float, float]
@@ -43,6 +69,8 @@ class FlightReport:
     stages: dict[str, float] = field(default_factory=dict)  # stage name -> first time (s)
     recovered_note: str = ""
     verdict: dict = field(default_factory=dict)  # flight/verdict.py Verdict.as_dict()
+    window_vehicle_s: tuple[float, float] = (math.nan, math.nan)
+    mission_start_vehicle_s: float = math.nan  # vehicle time of mission time 0
 
     def to_json(self) -> str:
         """JSON with null where a metric has no value (NaN is not JSON)."""
@@ -64,11 +92,18 @@ def _wrap_deg(a: np.ndarray) -> np.ndarray:
     return (a + 180.0) % 360.0 - 180.0
 
 
+def euler_deg(q: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
+    """(N, 3) ZYX roll, pitch, yaw (deg) of N quaternions (w, x, y, z), in one call of the
+    control core's conversion on arrays (control/elementwise.py)."""
+    a = np.asarray(q, dtype=float).reshape(-1, 4)
+    if not len(a):
+        return np.zeros((0, 3))
+    return np.degrees(np.column_stack(qm.to_euler_zyx((a[:, 0], a[:, 1], a[:, 2], a[:, 3]))))
+
+
 def euler_errors_deg(q: Sequence[Sequence[float]], q_ref: Sequence[Sequence[float]]) -> np.ndarray:
     """(N, 3) roll/pitch/yaw differences euler(q_ref) - euler(q), wrapped, in degrees."""
-    e = np.array([qm.to_euler_zyx(tuple(a)) for a in q]) if len(q) else np.zeros((0, 3))
-    r = np.array([qm.to_euler_zyx(tuple(b)) for b in q_ref]) if len(q_ref) else np.zeros((0, 3))
-    return _wrap_deg(np.degrees(r - e))
+    return _wrap_deg(euler_deg(q_ref) - euler_deg(q))
 
 
 def rms(x: np.ndarray) -> tuple[float, ...]:
@@ -83,6 +118,32 @@ def peak(x: np.ndarray) -> tuple[float, ...]:
     if x.size == 0:
         return (math.nan,) * x.shape[1]
     return tuple(float(v) for v in np.max(np.abs(x), axis=0))
+
+
+def mission_start_s(records: Sequence[Mapping]) -> float:
+    """Vehicle time (s) at which the mission clock started: the first ACTIVE record's t_s
+    minus its t_mission_s (the runner's clock, started on the first tick after ACTIVE; the
+    same for every active record, so also for a subset of them); NaN when the flight never
+    became ACTIVE."""
+    for r in records:
+        if r.get("active", True):
+            return float(r["t_s"]) - float(r.get("t_mission_s", 0.0))
+    return math.nan
+
+
+def vehicle_times_s(log_times_ns: Sequence[int], state_log_times_ns: Sequence[int],
+                    state_t_s: Sequence[float]) -> list[float]:
+    """The vehicle time at each of ``log_times_ns``: that of the last state record logged at
+    or before it (the first one, for earlier times) plus the log time since. NaN without
+    state records."""
+    if not len(state_t_s):
+        return [math.nan] * len(log_times_ns)
+    order = np.argsort(np.asarray(state_log_times_ns, dtype=np.int64), kind="stable")
+    ref_ns = np.asarray(state_log_times_ns, dtype=np.int64)[order]
+    ref_t = np.asarray(state_t_s, dtype=float)[order]
+    at = np.asarray(log_times_ns, dtype=np.int64)
+    i = np.clip(np.searchsorted(ref_ns, at, side="right") - 1, 0, len(ref_ns) - 1)
+    return (ref_t[i] + (at - ref_ns[i]) * 1e-9).tolist()
 
 
 def default_window(records: Sequence[Mapping]) -> tuple[float, float]:
@@ -115,11 +176,20 @@ def build_report(
     lat = lat[np.isfinite(lat)]
     times = sorted(t for t in setpoint_times_s if t0 <= t <= t1)
     rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 else 0.0
+    start = mission_start_s(records)
     stages: dict[str, float] = {}
     for r in records:
-        stages.setdefault(str(r.get("stage_name", "")), float(r["t_s"]))
+        stages.setdefault(str(r.get("stage_name", "")), float(r["t_s"]) - start)
+    listed = []
+    for e in events:
+        ev = dict(e)
+        if "t_vehicle_s" in ev:
+            ev["t_mission_s"] = float(ev["t_vehicle_s"]) - start
+        listed.append(ev)
     return FlightReport(
-        window_s=(float(t0), float(t1)),
+        window_s=(float(t0) - start, float(t1) - start),
+        window_vehicle_s=(float(t0), float(t1)),
+        mission_start_vehicle_s=start,
         samples=len(sel),
         rmse_pos_m=rms(e_pos),  # type: ignore[arg-type]
         rmse_att_vs_qm_deg=rms(e_qm),  # type: ignore[arg-type]
@@ -128,7 +198,7 @@ def build_report(
         setpoint_rate_hz=float(rate),
         latency_p50_ms=float(np.percentile(lat, 50) * 1e3) if lat.size else math.nan,
         latency_p99_ms=float(np.percentile(lat, 99) * 1e3) if lat.size else math.nan,
-        events=[dict(e) for e in events],
+        events=listed,
         stages=stages,
     )
 
@@ -138,7 +208,8 @@ def format_report(rep: FlightReport, title: str = "Tracking (Table II metrics)")
         return "-" if not math.isfinite(v) else f"{v:.{nd}f}"
 
     lines = [
-        f"{title}: window {f(rep.window_s[0], 2)}-{f(rep.window_s[1], 2)} s, "
+        f"{title}: window {f(rep.window_s[0], 2)}-{f(rep.window_s[1], 2)} s mission time "
+        f"(vehicle {f(rep.window_vehicle_s[0], 2)}-{f(rep.window_vehicle_s[1], 2)} s), "
         f"{rep.samples} samples",
         f"{'metric':<26}{'x / roll':>12}{'y / pitch':>12}{'z / yaw':>12}",
         f"{'position RMSE (m)':<26}" + "".join(f"{f(v, 4):>12}" for v in rep.rmse_pos_m),
@@ -151,11 +222,14 @@ def format_report(rep: FlightReport, title: str = "Tracking (Table II metrics)")
         f"p50 {f(rep.latency_p50_ms, 3)} ms, p99 {f(rep.latency_p99_ms, 3)} ms",
     ]
     if rep.stages:
-        lines.append("stages: " + ", ".join(f"{k} @ {v:.2f} s" for k, v in rep.stages.items()))
+        lines.append("stages (mission time): "
+                     + ", ".join(f"{k} @ {f(v, 2)} s" for k, v in rep.stages.items()))
     notable = [e for e in rep.events if e.get("kind") in FAULT_EVENTS]
     lines.append(f"events: {len(rep.events)} ({len(notable)} failsafe/mode-drop)")
     for e in notable:
-        lines.append(f"  {e.get('t_s', '?')}: {e.get('kind')}: {e.get('text', '')}")
+        lines.append(f"  {f(e.get('t_mission_s', math.nan), 2):>8} s (vehicle "
+                     f"{f(e.get('t_vehicle_s', math.nan), 2)} s): {e.get('kind')}: "
+                     f"{e.get('text', '')}")
     if rep.recovered_note:
         lines.append(rep.recovered_note)
     if rep.verdict:
@@ -165,19 +239,48 @@ def format_report(rep: FlightReport, title: str = "Tracking (Table II metrics)")
     return "\n".join(lines)
 
 
-def report_from_log(path: str, window: tuple[float, float] | None = None) -> FlightReport:
-    """The report of a (possibly truncated) log file."""
-    contents = read_log(path)
-    records = contents.state_records()
-    events = contents.events()
+@dataclass
+class FlightLog:
+    """What a command reads of a log, once (`read_flight`): the contents of the topics the
+    report needs, and the state records with only the ``fields`` asked for."""
+
+    contents: FlightLogContents
+    records: list[dict[str, Any]]
+
+
+def read_flight(path: str, fields: Sequence[str] = REPORT_FIELDS,
+                estimate: str = "companion") -> FlightLog:
+    """Read a log for `report_from_flight` (and plots.plot_flight, given its fields too).
+    estimate="ulog" reads every topic (the imported `/px4/...` ones)."""
+    topics = None if estimate == "ulog" else (STATE_TOPIC, EVENTS_TOPIC)
+    contents = read_log(path, topics=topics)
+    return FlightLog(contents, contents.state_records(tuple(dict.fromkeys(fields))))
+
+
+def report_from_flight(flight: FlightLog, window: tuple[float, float] | None = None,
+                       estimate: str = "companion") -> FlightReport:
+    """The report of a flight read by `read_flight`. ``window``: mission time (s).
+    estimate="ulog": of PX4's onboard estimate, added by `import FLIGHT.ulg --into LOG`
+    (log/ulog_import.py)."""
+    contents, records = flight.contents, flight.records
+    state_msgs, event_msgs = contents.messages(STATE_TOPIC), contents.messages(EVENTS_TOPIC)
+    t_vehicle = vehicle_times_s([m.log_time_ns for m in event_msgs],
+                                [m.log_time_ns for m in state_msgs], [r["t_s"] for r in records])
+    events = [{**m.value, "t_vehicle_s": t} for m, t in zip(event_msgs, t_vehicle, strict=True)]
+    start = mission_start_s(records)
+    if window is not None:
+        window = (window[0] + start, window[1] + start)
+    if estimate == "ulog":
+        records = with_onboard_estimate(contents, records)
     sent = [r["t_s"] for r in records if r.get("sent")]
     rep = build_report(records, sent, events, window)
     verdict = contents.metadata_json(VERDICT_EVENT)
     if verdict is None:
         # A log without the verdict record: the companion never finished the flight (killed,
-        # crashed, cut log). Judge what the log holds, and that it did not finish.
+        # crashed, cut log). Judge what the log holds, and that it did not finish; the
+        # tracker needs every field of the records.
         tracker = VerdictTracker()
-        for rec in records:
+        for rec in contents.state_records():
             tracker.on_record(rec)
         for ev in events:
             tracker.on_event(ev)
@@ -188,3 +291,9 @@ def report_from_log(path: str, window: tuple[float, float] | None = None) -> Fli
         note = (f"log truncated: recovered {contents.recovered_messages} messages"
                 + (f" ({contents.error})" if contents.error else ""))
     return FlightReport(**{**rep.__dict__, "recovered_note": note, "verdict": verdict})
+
+
+def report_from_log(path: str, window: tuple[float, float] | None = None,
+                    estimate: str = "companion") -> FlightReport:
+    """The report of a (possibly truncated) log file; ``window`` in mission time (s)."""
+    return report_from_flight(read_flight(path, estimate=estimate), window, estimate)

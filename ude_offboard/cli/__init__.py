@@ -1,4 +1,4 @@
-"""`ude-offboard` command line: demo, fly, replay, report, export, import, analyze, tune,
+"""`ude-offboard` command line: demo, fly, identify, replay, report, export, import, analyze, tune,
 experiment.
 
 The handlers live beside this module, one file per family; this one maps the library's
@@ -11,8 +11,10 @@ import sys
 from collections.abc import Callable, Sequence
 
 from ude_offboard.cli.analysis_commands import analyze_main, experiment_main, tune_main
+from ude_offboard.cli.campaign_commands import campaign_main
 from ude_offboard.cli.exit_codes import EXIT_FAILED, EXIT_LINK, EXIT_OK, EXIT_USAGE
 from ude_offboard.cli.flight_commands import demo_main, fly_main
+from ude_offboard.cli.identify_command import identify_main
 from ude_offboard.cli.log_commands import export_main, import_main, replay_main, report_main
 from ude_offboard.cli.parser import build_parser
 from ude_offboard.errors import ConfigError, LinkError, LogError
@@ -22,6 +24,7 @@ __all__ = ["EXIT_FAILED", "EXIT_LINK", "EXIT_OK", "EXIT_USAGE", "main"]
 HANDLERS: dict[str, Callable] = {
     "demo": demo_main,
     "fly": fly_main,
+    "identify": identify_main,
     "replay": replay_main,
     "report": report_main,
     "export": export_main,
@@ -29,6 +32,7 @@ HANDLERS: dict[str, Callable] = {
     "analyze": analyze_main,
     "tune": tune_main,
     "experiment": experiment_main,
+    "campaign": campaign_main,
 }
 
 _parser = build_parser  # the parser, for tests and documentation tools

@@ -6,10 +6,17 @@ import argparse
 import math
 import textwrap
 from pathlib import Path
+from typing import Any
 
-from ude_offboard.analysis.experiments import experiment_tag, format_result, run_experiment
+from ude_offboard.analysis.experiments import (
+    experiment_tag,
+    flights_for,
+    format_result,
+    run_experiment,
+)
 from ude_offboard.analysis.plots import plot_experiment
 from ude_offboard.cli.config_write import write_preset
+from ude_offboard.cli.display import Display, FlightView, json_text
 from ude_offboard.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from ude_offboard.config import (
     DEFAULT_PRESET,
@@ -20,6 +27,7 @@ from ude_offboard.config import (
 )
 from ude_offboard.control.analysis import (
     AnalysisResult,
+    AxisAnalysis,
     analyze_output,
     fmt_pole,
     format_analysis,
@@ -48,8 +56,24 @@ def _fmt(x: float, spec: str = ".1f") -> str:
     return "-" if math.isinf(x) or math.isnan(x) else format(x, spec)
 
 
+ACTUATOR_COLUMNS = """\
+columns (--output actuator):
+  axis    x, y: north, east (through pitch, roll); z: down (through the thrust); yaw
+  stable  every closed-loop pole has a negative real part
+  PM act  phase margin, deg, with the loop cut at the actuator command (torque; z: thrust):
+          the extra phase lag at a gain crossover (|L| = 1) that would make the loop
+          unstable, the smallest over all crossovers; "-": unstable (a margin means nothing
+          then) or no crossover
+  PM cmd  the same with the loop cut at the tilt command theta_r (x, y: the position loop
+          around the whole attitude chain); z, yaw: one loop, the same as PM act
+  w_c     the gain crossover that sets PM act, rad/s
+  poles   closed-loop poles with the largest real parts, 1/s (one of each complex pair)
+[ideal]: no motor lag, no hold (the paper's derivation); [actuated]: the motor lag and the
+hold of the control rate (half a period, plus the telemetry round trip when the config has
+a [flight_stack]). The check takes the smaller of PM act and PM cmd."""
+
 ATTITUDE_COLUMNS = """\
-columns:
+columns (--output attitude):
   axis    x, y: north, east (through pitch, roll); z: down (through the thrust); yaw
   stable  every closed-loop pole has a negative real part
   delay   the loop's pure delay, ms: x, y: the flight stack's attitude delay (which holds the
@@ -124,10 +148,11 @@ def analyze_main(args: argparse.Namespace) -> int:
         else ANALYZE_MARGIN_DEG[output]
     gm = getattr(args, "gain_margin_db", None)
     params = resolve_params(args.config, args.preset)
-    result = analyze_output(params, output)
+    with Display.from_args(args).spinner("analyzing"):
+        result = analyze_output(params, output)
     if output == "attitude":
         gm = GAIN_MARGIN_MIN_DB if gm is None else gm
-        print(format_attitude_output(result, params, pm, gm))
+        text = format_attitude_output(result, params, pm, gm)
     else:
         text = format_analysis(result, pm)
         if gm is not None:
@@ -137,8 +162,44 @@ def analyze_main(args: argparse.Namespace) -> int:
                 for a in ("x", "y", "z", "yaw"))
             if not result.meets(pm, gm):
                 text += "\ndoes NOT meet: " + "; ".join(result.shortfalls(pm, gm))
-        print(text)
+        text += "\n\n" + ACTUATOR_COLUMNS
+    display = Display.from_args(args)
+    if display.json:
+        display.result_json("analyze", analysis_fields(result, params, pm, gm))
+    else:
+        display.result(text)
     return EXIT_OK if result.meets(pm, gm) else EXIT_FAILED
+
+
+def analysis_fields(result: AnalysisResult, params: ControllerParams, pm_min_deg: float,
+                    gm_min_db: float | None) -> dict[str, Any]:
+    """`analyze --json`: the table's figures, per model and axis. A margin of an unstable
+    loop is null, as the table's "-" (it means nothing then); poles as [re, im], one of each
+    complex pair, the largest real part first."""
+    def axis(a: AxisAnalysis) -> dict[str, Any]:
+        ok = a.stable
+        return {
+            "axis": a.axis, "stable": ok, "loop_closed": a.loop_closed,
+            "pm_actuator_deg": a.pm_actuator_deg if ok else None,
+            "pm_command_deg": a.pm_command_deg if ok else None,
+            "pm_deg": a.pm_deg if ok else None,  # the smaller: what is checked
+            "crossover_rad_s": a.crossover_rad_s,
+            "gm_up_db": a.gm_up_db if ok else None, "gm_down_db": a.gm_down_db if ok else None,
+            "phase_crossover_rad_s": a.phase_crossover_rad_s, "delay_s": a.delay_s,
+            "poles": [[p.real, p.imag] for p in a.poles if p.imag >= -1e-9]}
+
+    fields: dict[str, Any] = {
+        "preset": result.preset, "controller": result.controller, "output": result.output,
+        "margin_deg": pm_min_deg, "gain_margin_db": gm_min_db,
+        "meets": result.meets(pm_min_deg, gm_min_db),
+        "shortfalls": result.shortfalls(pm_min_deg, gm_min_db),
+        "models": [{"name": m.name, "lag_s": m.lag_s, "delay_s": m.delay_s,
+                    "latency_s": m.latency_s, "axes": [axis(a) for a in m.axes]}
+                   for m in result.models]}
+    if result.output == "attitude":
+        n = noise_response(params)
+        fields["noise"] = {"tilt_rms_deg": list(n.tilt_rms_deg), "thrust_rms_n": n.thrust_rms_n}
+    return fields
 
 
 def _base_preset(path: Path, asked: str | None) -> str:
@@ -158,8 +219,9 @@ def tune_main(args: argparse.Namespace) -> int:
     path = config_path(args.config)
     base_name = _base_preset(path, args.preset)
     base = load_params(path, preset=base_name)
-    result = tune(base, args.output, args.margin_deg, GAIN_MARGIN_MIN_DB,
-                  preset=args.write)
+    with Display.from_args(args).spinner("designing"):
+        result = tune(base, args.output, args.margin_deg, GAIN_MARGIN_MIN_DB,
+                      preset=args.write)
     print(format_tune(result))
     if not result.ok:
         if args.write:
@@ -187,20 +249,31 @@ def tune_main(args: argparse.Namespace) -> int:
 
 def experiment_main(args: argparse.Namespace) -> int:
     """Fly, print (or --json), write DIR/<case>_<tag>.json and .txt, and the figures."""
-    quiet = bool(args.json)
+    display = Display.from_args(args)
+    names = [fd.name for fd in flights_for(args.case)]
+    views: dict[str, FlightView] = {}
+    with display.bars() as bars:
 
-    def status(line: str) -> None:
-        if not quiet:
-            print(line, flush=True)
+        def progress(flight: str, line: str) -> None:
+            view = views.get(flight)
+            if view is None:  # the next flight: the one before it has ended
+                for v in views.values():
+                    v.finish()
+                k = names.index(flight) + 1 if flight in names else len(views) + 1
+                view = views[flight] = FlightView(display, bars, f"{k}/{len(names)} {flight}")
+            view(line)
 
-    res = run_experiment(args.case, args.out, seed=args.seed, output=args.output,
-                         noise=args.noise, status=status)
+        res = run_experiment(args.case, args.out, seed=args.seed, output=args.output,
+                             noise=args.noise, status=display.message, progress=progress)
     out = Path(args.out)
     tag = experiment_tag(args.output, args.noise, args.seed)
-    (out / f"{args.case}_{tag}.json").write_text(res.to_json() + "\n")
+    doc = json_text("experiment", res.as_dict())
+    (out / f"{args.case}_{tag}.json").write_text(doc + "\n")
     (out / f"{args.case}_{tag}.txt").write_text(format_result(res) + "\n")
-    print(res.to_json() if args.json else format_result(res))
+    display.result(doc if display.json else format_result(res))
     if args.plots:
-        for p in plot_experiment(res, out / f"plots_{args.case}_{tag}"):
-            status(f"wrote {p}")
+        with display.spinner("writing figures"):
+            paths = plot_experiment(res, out / f"plots_{args.case}_{tag}")
+        for p in paths:
+            display.message(f"wrote {p}")
     return EXIT_OK if res.ok else EXIT_FAILED

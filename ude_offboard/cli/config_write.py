@@ -95,16 +95,45 @@ def write_preset(path: str | os.PathLike[str], name: str, body: Mapping[str, Any
 
     The file is rewritten atomically (a temporary file beside it, then a rename). An
     unreadable or malformed file is a ConfigError naming it."""
+    p, text, doc = _load(path)
+    set_preset(doc, name, body, comment)
+    _save(p, text, doc)
+
+
+def write_table_values(path: str | os.PathLike[str], table: str, values: Mapping[str, Any],
+                       comment: str | None = None) -> None:
+    """Set `values` in the top-level `[table]` of the config at `path` (`identify --write`
+    into `[flight_stack]`): existing keys keep their place and comments, new ones go at the
+    table's end, a missing table is added at the end of the file. Atomic, as write_preset."""
+    p, text, doc = _load(path)
+    t = doc.get(table)
+    if t is None:
+        t = tomlkit.table()
+        if comment:
+            t.add(tomlkit.comment(comment))
+        doc.add(tomlkit.nl())
+        doc.add(table, t)
+        t = doc[table]
+    if not isinstance(t, Table):
+        raise ConfigError(table, "a table", type(t).__name__)
+    for k, v in values.items():
+        t[k] = v
+    _save(p, text, doc)
+
+
+def _load(path: str | os.PathLike[str]) -> tuple[Path, str, TOMLDocument]:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(str(p), "a readable TOML file", e.strerror or str(e)) from None
     try:
-        doc = tomlkit.parse(text)
+        return p, text, tomlkit.parse(text)
     except TOMLKitError as e:
         raise ConfigError(str(p), "valid TOML", str(e)) from None
-    set_preset(doc, name, body, comment)
+
+
+def _save(p: Path, text: str, doc: TOMLDocument) -> None:
     out = tomlkit.dumps(doc)
     if text.endswith("\n"):  # a table added at the end brings a blank line of its own
         out = out.rstrip("\n") + "\n"

@@ -7,14 +7,22 @@ import argparse
 
 from ude_offboard import __version__
 from ude_offboard.analysis.experiments import CASES
-from ude_offboard.cli.analysis_commands import ANALYZE_MARGIN_DEG
+from ude_offboard.cli.analysis_commands import (
+    ACTUATOR_COLUMNS,
+    ANALYZE_MARGIN_DEG,
+    ATTITUDE_COLUMNS,
+)
+from ude_offboard.cli.campaign_commands import add_campaign_parser
 from ude_offboard.config import DEFAULT_PRESET, DEFAULT_SCENARIO, KEY_FILE_ENV
 from ude_offboard.control.analysis import OUTPUTS as ANALYSIS_OUTPUTS
 from ude_offboard.control.params import CONTROLLERS
 from ude_offboard.control.tuning import GAIN_MARGIN_MIN_DB, PHASE_MARGIN_DEG
+from ude_offboard.flight.identify import DEFAULT_ALTITUDE_M as IDENTIFY_ALTITUDE_M
+from ude_offboard.flight.identify import MAX_OFFSET_M as IDENTIFY_MAX_OFFSET_M
 from ude_offboard.flight.simulated import DEMO_OUTPUT
 from ude_offboard.flight.spec import MISSIONS, ORIGINS, flight_default
 from ude_offboard.link.profiles import ARM_ORDERS, OUTPUTS, PROFILES
+from ude_offboard.log.ulog_import import ESTIMATES, ULOG_TOPICS
 
 
 def _north_east(text: str) -> tuple[float, float]:
@@ -61,32 +69,45 @@ def _flight_args(sp: argparse.ArgumentParser, default_output: str) -> None:
                     help=f"a position error beyond M fails the flight (default {max_err:g})")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="ude-offboard",
-        description="UDE quaternion trajectory tracking from a MAVLink companion computer.",
-    )
-    p.add_argument("--version", action="version", version=f"ude-offboard {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+# The output options (cli/display.py, docs/design.md §7.1): --quiet on every command; --json
+# where the result has figures; --verbose where a flight's event stream can be shown.
+JSON_COMMANDS = ("demo", "fly", "identify", "report", "analyze", "experiment")
+VERBOSE_COMMANDS = ("demo", "fly", "identify", "experiment")
 
-    d = sub.add_parser("demo", help="fly the bundled simulated vehicle over loopback UDP")
-    _flight_args(d, DEMO_OUTPUT)
-    d.add_argument("--scenario", default=DEFAULT_SCENARIO,
-                   help=f"scenario TOML or bundled name (default: {DEFAULT_SCENARIO})")
-    d.add_argument("--seed", type=int, default=0, help="random seed of the simulation")
-    d.add_argument("--realtime", action="store_true", help="realtime clock instead of lockstep")
 
-    f = sub.add_parser("fly", help="fly a PX4/ArduPilot-like vehicle over MAVLink")
-    _flight_args(f, flight_default("output"))
+def _output_args(sub: argparse._SubParsersAction) -> None:
+    for name, sp in sub.choices.items():
+        if name in JSON_COMMANDS:
+            sp.add_argument("--json", action="store_true",
+                            help="print the result as one JSON object on stdout (with the "
+                            "package's version); other messages go to stderr")
+        g = sp.add_mutually_exclusive_group()
+        g.add_argument("-q", "--quiet", action="store_true",
+                       help="print only the result (table or JSON) and errors: no messages, "
+                       "no progress")
+        if name in VERBOSE_COMMANDS:
+            g.add_argument("-v", "--verbose", action="store_true",
+                           help="also print the flight's events and status lines (mission "
+                           "time, vehicle time beside it)")
+
+
+def _link_args(sp: argparse.ArgumentParser) -> None:
+    """The options of a flight over a real link (`fly`, `identify`)."""
     timeout = flight_default("setup_timeout_s")
-    f.add_argument("--setup-timeout", type=float, default=timeout, metavar="S",
-                   help=f"give up when the vehicle is not flying offboard after S s "
-                   f"(default {timeout:g})")
-    f.add_argument("--arm-order", choices=ARM_ORDERS, default=None,
-                   help="default: the profile's (mode, then arm)")
-    f.add_argument("--connect", required=True, help="mavutil URL, e.g. udpin:0.0.0.0:14540")
-    f.add_argument("--profile", choices=sorted(PROFILES), default=flight_default("profile"),
-                   help=f"flight stack (default {flight_default('profile')})")
+    sp.add_argument("--setup-timeout", type=float, default=timeout, metavar="S",
+                    help=f"give up when the vehicle is not flying offboard after S s "
+                    f"(default {timeout:g})")
+    sp.add_argument("--arm-order", choices=ARM_ORDERS, default=None,
+                    help="default: the profile's (mode, then arm)")
+    sp.add_argument("--connect", required=True, help="mavutil URL, e.g. udpin:0.0.0.0:14540")
+    sp.add_argument("--profile", choices=sorted(PROFILES), default=flight_default("profile"),
+                    help=f"flight stack (default {flight_default('profile')})")
+    sp.add_argument("--set-params", action="store_true",
+                    help="set the vehicle parameters that would change what the setpoint means "
+                    "(ArduPilot: GUID_OPTIONS bit 3, ATC_ANGLE_BOOST 0) instead of refusing")
+    sp.add_argument("--arming-delay-s", type=float, default=None, metavar="S",
+                    help="motors idle for S s after arming; the mission starts after it "
+                    "(default: the profile's, 2 for ArduPilot, 0 for PX4)")
     # The supervised link's bounds and the vehicle's identity: (option, FlightSpec field,
     # type, shown scale, metavar, what exceeding it does).
     for opt, field, kind, scale, meta, what in (
@@ -99,8 +120,54 @@ def build_parser() -> argparse.ArgumentParser:
             ("--max-rtt-ms", "max_rtt_s", float, 1e3, "MS",
              "fail-stop when the TIMESYNC round trip exceeds MS")):
         default = kind(flight_default(field) * scale)
-        f.add_argument(opt, type=kind, default=default, metavar=meta,
-                       help=f"{what} (default {default:g})")
+        sp.add_argument(opt, type=kind, default=default, metavar=meta,
+                        help=f"{what} (default {default:g})")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="ude-offboard",
+        description="UDE quaternion trajectory tracking from a MAVLink companion computer.",
+    )
+    p.add_argument("--version", action="version", version=f"ude-offboard {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="fly the bundled simulated vehicle over loopback UDP")
+    _flight_args(d, DEMO_OUTPUT)
+    d.add_argument("--scenario", default=DEFAULT_SCENARIO,
+                   help=f"scenario TOML or bundled name (default: {DEFAULT_SCENARIO})")
+    d.add_argument("--seed", type=int, default=0, help="random seed of the simulation (default 0)")
+    d.add_argument("--realtime", action="store_true", help="realtime clock instead of lockstep")
+
+    f = sub.add_parser("fly", help="fly a PX4/ArduPilot-like vehicle over MAVLink")
+    _flight_args(f, flight_default("output"))
+    _link_args(f)
+
+    i = sub.add_parser("identify", help="identification flight: fit the flight stack's attitude "
+                       "loop (wn, zeta, delay per axis), telemetry rate, round trip, hover thrust")
+    i.add_argument("--config", required=True,
+                   help="vehicle + gains TOML (or a bundled config's name) to fly and, with "
+                   "--write, to update")
+    i.add_argument("--preset", default=DEFAULT_PRESET,
+                   help=f"gain preset the hover is flown with (default {DEFAULT_PRESET})")
+    i.add_argument("--log", default="identify.mcap",
+                   help="MCAP log of the flight (default identify.mcap)")
+    i.add_argument("--altitude", type=float, default=IDENTIFY_ALTITUDE_M, metavar="M",
+                   help="hover altitude above the take-off point "
+                   f"(default {IDENTIFY_ALTITUDE_M:g})")
+    i.add_argument("--amplitude-deg", type=float, default=flight_default("identify_amplitude_deg"),
+                   metavar="DEG", help="roll and pitch doublets of +-DEG, yaw twice that "
+                   f"(default {flight_default('identify_amplitude_deg'):g}, at most 15)")
+    i.add_argument("--max-offset-m", type=float, default=IDENTIFY_MAX_OFFSET_M, metavar="M",
+                   help="stop and land when the vehicle leaves a box of +-M about the hover "
+                   f"point (default {IDENTIFY_MAX_OFFSET_M:g})")
+    i.add_argument("--write", action="store_true",
+                   help="write the fitted model into CONFIG's [flight_stack] (comments kept), "
+                   "only when the flight passed and every axis was fitted")
+    i.add_argument("--signing-key-file", default=None, metavar="PATH",
+                   help="MAVLink 2 signing with the 32-byte key in PATH (64 hex digits; "
+                   f"default: ${KEY_FILE_ENV} if set)")
+    _link_args(i)
 
     r = sub.add_parser("replay", help="rerun the controller on a log, or resend it to a GCS")
     r.add_argument("log", help="MCAP flight log")
@@ -112,20 +179,36 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("report", help="Table II metrics of a flight log")
     rp.add_argument("log", help="MCAP flight log")
-    rp.add_argument("--json", action="store_true", help="print the report as JSON")
     rp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
-                    help="vehicle-time window (s; default: the mission after take-off)")
+                    help="mission-time window (s since the vehicle became armed in offboard; "
+                    "default: the mission after take-off)")
     rp.add_argument("--plots", metavar="DIR", default=None, help="write figures to DIR")
+    rp.add_argument("--estimate", choices=ESTIMATES, default=ESTIMATES[0],
+                    help="whose position and attitude estimate to score: the telemetry the "
+                    "companion received (default) or PX4's onboard log, added by `import "
+                    "FLIGHT.ulg --into LOG`")
 
     ex = sub.add_parser("export", help="write a log's MAVLink frames as a .tlog (MAVProxy, QGC)")
     ex.add_argument("log", help="MCAP flight log")
     ex.add_argument("--tlog", required=True, metavar="OUT", help="the .tlog to write")
     ex.add_argument("--rx-only", action="store_true", help="only the vehicle's frames")
-    im = sub.add_parser("import", help="turn a .tlog into an MCAP log (raw and decoded topics)")
-    im.add_argument("tlog", help="the .tlog to read")
-    im.add_argument("--mcap", required=True, metavar="OUT", help="the MCAP log to write")
+    im = sub.add_parser("import", help="turn a .tlog into an MCAP log (raw and decoded topics), "
+                        "or add a PX4 onboard log (.ulg) to a flight's MCAP log")
+    im.add_argument("source", metavar="FILE",
+                    help="a .tlog to convert, or a PX4 ULog (.ulg) to add to --into")
+    im.add_argument("--mcap", default=None, metavar="OUT",
+                    help="the MCAP log to write (required for a .tlog; for a .ulg: write the "
+                    "merged log here and leave --into unchanged)")
+    im.add_argument("--into", default=None, metavar="LOG.mcap",
+                    help="for a .ulg: the companion's flight log to add PX4's topics to, "
+                    "aligned by the vehicle's boot clock (rewritten in place unless --mcap)")
+    im.add_argument("--topics", default=",".join(ULOG_TOPICS), metavar="T1,T2,...",
+                    help="for a .ulg: the uORB topics to add, or 'all' (default "
+                    f"{','.join(ULOG_TOPICS)})")
 
-    a = sub.add_parser("analyze", help="linearized closed-loop poles and phase margins")
+    a = sub.add_parser("analyze", help="linearized closed-loop poles and phase margins",
+                       epilog=ACTUATOR_COLUMNS + "\n\n" + ATTITUDE_COLUMNS,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     a.add_argument("config", nargs="?", default=None,
                    help="vehicle + gains TOML or a bundled name (default: mambo)")
     a.add_argument("--preset", default=DEFAULT_PRESET, help="gain preset")
@@ -161,11 +244,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("case", choices=CASES, help="which of the paper's experiments")
     e.add_argument("--noise", action="store_true",
                    help="IMU and position noise (seeded) and a one-sample sensor delay")
-    e.add_argument("--seed", type=int, default=0, help="random seed of the simulation")
+    e.add_argument("--seed", type=int, default=0, help="random seed of the simulation (default 0)")
     e.add_argument("--output", choices=OUTPUTS, default=str(DEMO_OUTPUT),
                    help=f"what the companion sends (default {DEMO_OUTPUT})")
     e.add_argument("--out", default="experiments_out", metavar="DIR",
                    help="logs, tables and figures (default: ./experiments_out)")
-    e.add_argument("--json", action="store_true", help="print the results as JSON")
     e.add_argument("--plots", action="store_true", help="write the figures (needs matplotlib)")
+    add_campaign_parser(sub)
+    _output_args(sub)
     return p

@@ -21,11 +21,13 @@ change (the virtual control (20) is what removes the unwinding).
 
 J is the nominal inertia (Assumption 1, diagonal as in the [vehicle] table). Torques are
 saturated per axis to vehicle.torque_max_nm; the integral of a saturated axis stops
-(conditional integration).
+(conditional integration). One vehicle (floats) or a batch (arrays, docs/design.md §14):
+saturation and the stopped integrals are then per element.
 """
 
 from __future__ import annotations
 
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.params import AttitudeUdeParams, VehicleParams
 from ude_offboard.control.quaternion import Quat
@@ -70,7 +72,6 @@ class AttitudeUde:
         tau = [0.0, 0.0, 0.0]
         d_hat = [0.0, 0.0, 0.0]
         sat = [False, False, False]
-        w_q = [0.0, 0.0, 0.0]
         est, w0 = self._est, self._omega_prev
         if w0 is not None:
             # torque balance of (4) over the last step, gyroscopic term at the mid rate
@@ -92,15 +93,14 @@ class AttitudeUde:
             t = gyro[i] + j[i] * (domega_m[i] - wq - s)  # (31)
             tau_raw[i] = t
             d_hat[i] = s
-            if t > tau_max[i]:
-                t, sat[i] = tau_max[i], True
-            elif t < -tau_max[i]:
-                t, sat[i] = -tau_max[i], True
+            tm = tau_max[i]
+            sat[i] = s_i = (t > tm) | (t < -tm)
+            step = wq * dt_s
+            if s_i is not False:  # saturated: the integral stops (a 0/1 factor per vehicle)
+                t = ew.clip(t, -tm, tm)
+                step = 0.0 if s_i is True else step * (s_i ^ True)
             tau[i] = t
-            w_q[i] = wq
-        for i in range(3):
-            if not sat[i]:
-                integral[i] += w_q[i] * dt_s
+            integral[i] += step
         self.q_e = q_e
         self._omega_prev = omega
         self.d_q_hat = (est[0], est[1], est[2])

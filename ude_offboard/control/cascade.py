@@ -22,6 +22,12 @@ raises as usual):
 Torques are saturated per axis to vehicle.torque_max_nm ("torque_x|y|z" in Command.saturated),
 the force by the tilt and thrust limits ("tilt", "thrust"). A command whose omega_m exceeds
 vehicle.rate_max_rad_s, or whose thrust leaves 0..vehicle.thrust_max_n, is invalid.
+
+A batch of N vehicles (Measurement and Reference components that are arrays of shape (N,),
+docs/design.md §14) goes through the same laws. Its checks are per element: the Command's
+`valid` is a mask, an invalid vehicle's command holds its last valid values, and
+`saturated` is empty (the limit masks are on the laws); there is no per-vehicle reason and
+no reset on overflow (a campaign ends a vehicle's flight at its first invalid command).
 """
 
 from __future__ import annotations
@@ -30,15 +36,17 @@ import math
 from dataclasses import dataclass
 from enum import StrEnum
 
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.attitude_ude import AttitudeUde
+from ude_offboard.control.elementwise import ndarray
 from ude_offboard.control.hybrid import HybridAttitude, HybridPosition
 from ude_offboard.control.params import Controller, ControllerParams
 from ude_offboard.control.position_ude import PositionUde
 from ude_offboard.control.quaternion import IDENTITY, Quat
 from ude_offboard.control.reference_model import ReferenceModel
 from ude_offboard.control.thrust_vectoring import attitude_from_force, limit_force
-from ude_offboard.control.types import Command, Measurement, Reference
+from ude_offboard.control.types import Command, Measurement, Reference, command
 from ude_offboard.control.vec import ZERO3, Vec3
 
 MAX_DT_S = 0.1  # longer steps are integrated as this long
@@ -162,7 +170,8 @@ class Cascade:
                              domega_m: Vec3) -> tuple[Vec3, tuple[bool, bool, bool], Quat]:
         tau_raw = self.hybrid_attitude.update(dt, q, omega, q_m, omega_m, domega_m)
         tau_max = self.params.vehicle.torque_max_nm
-        tau = tuple(max(-tau_max[i], min(tau_max[i], tau_raw[i])) for i in range(3))
+        tau = tuple(ew.clip(tau_raw[i], -tau_max[i], tau_max[i]) if ew.is_batch(tau_raw[i])
+                    else max(-tau_max[i], min(tau_max[i], tau_raw[i])) for i in range(3))
         sat = tuple(tau[i] != tau_raw[i] for i in range(3))
         return tau, sat, qm.multiply(qm.conjugate(q_m), q)  # type: ignore[return-value]
 
@@ -182,23 +191,29 @@ class Cascade:
             return self._invalid(f"measurement is a {type(meas).__name__}, not a Measurement")
         if not isinstance(ref, Reference):
             return self._invalid(f"reference is a {type(ref).__name__}, not a Reference")
-        if not meas.is_finite():
-            return self._invalid("non-finite measurement")
-        if not ref.is_finite():
-            return self._invalid("non-finite reference")
+        batch = meas.q_wxyz[0].__class__ is ndarray
+        qn = qm.qnorm(meas.q_wxyz)
+        if batch:  # the same checks, per vehicle (module docstring)
+            ok = meas.is_finite() & ref.is_finite() & (qn > 1e-6)
+            if ref.attitude_wxyz is not None:
+                ok = ok & (qm.qnorm(ref.attitude_wxyz) >= 1e-6)
+        else:
+            if not meas.is_finite():
+                return self._invalid("non-finite measurement")
+            if not ref.is_finite():
+                return self._invalid("non-finite reference")
+            if not qn > 1e-6:
+                return self._invalid("zero attitude quaternion")
         dt_clamped = dt > MAX_DT_S
         if dt_clamped:
             dt = MAX_DT_S
-        qn = qm.qnorm(meas.q_wxyz)
-        if not qn > 1e-6:
-            return self._invalid("zero attitude quaternion")
-        q = qm.normalize(meas.q_wxyz)
+        q = qm.normalize(meas.q_wxyz, qn)
         omega = meas.omega_frd_rad_s
         p = self.params
         pos = p.position
         tilt_lim = thrust_lim = False
         if ref.attitude_wxyz is not None:
-            if qm.qnorm(ref.attitude_wxyz) < 1e-6:
+            if not batch and qm.qnorm(ref.attitude_wxyz) < 1e-6:
                 return self._invalid("zero reference quaternion")
             if self._mode != CascadeMode.ATTITUDE:
                 # Entering attitude-only flight (recovery stage 2): the reference model
@@ -208,10 +223,9 @@ class Cascade:
                 self._mode = CascadeMode.ATTITUDE
             q_r = qm.normalize(ref.attitude_wxyz)
             thrust = self._hover if ref.thrust_n is None else ref.thrust_n
-            if thrust < pos.thrust_min_n:
-                thrust, thrust_lim = pos.thrust_min_n, True
-            elif thrust > pos.thrust_max_n:
-                thrust, thrust_lim = pos.thrust_max_n, True
+            thrust_lim = (thrust < pos.thrust_min_n) | (thrust > pos.thrust_max_n)
+            if thrust_lim is not False:
+                thrust = ew.clip(thrust, pos.thrust_min_n, pos.thrust_max_n)
             f_xi = qm.rotate(q, (0.0, 0.0, thrust))  # what this thrust amounts to, as F_xi
             if self.position_ude is not None:
                 self.position_ude.disable(f_xi)
@@ -224,9 +238,11 @@ class Cascade:
         q_m, omega_m, domega_m = self.reference_model.update(
             dt, q_r, q, omega, attitude_only=self._mode == CascadeMode.ATTITUDE)
         tau, sat, self._q_e = self._attitude_law(dt, q, omega, q_m, omega_m, domega_m)
-        if not (math.isfinite(thrust) and math.isfinite(tau[0]) and math.isfinite(tau[1])
-                and math.isfinite(tau[2]) and math.isfinite(omega_m[0])
-                and math.isfinite(omega_m[1]) and math.isfinite(omega_m[2])):
+        if batch:
+            return self._batch_command(ok, thrust, tau, q_m, omega_m, sat, f_xi, q_r,
+                                       tilt_lim, thrust_lim, dt_clamped)
+        if not math.isfinite(thrust + tau[0] + tau[1] + tau[2] + omega_m[0] + omega_m[1]
+                             + omega_m[2]):  # a NaN or infinity anywhere makes the sum one
             # Finite but absurd inputs overflowed the integrators: start afresh next step.
             last = self._last
             self.reset()
@@ -256,10 +272,36 @@ class Cascade:
                 flags.append(name)
         if dt_clamped:
             flags.append("dt_clamped")
-        cmd = Command(thrust, tau, q_m, omega_m, True, tuple(flags))  # type: ignore[arg-type]
+        cmd = command(thrust, tau, q_m, omega_m, True, tuple(flags))  # type: ignore[arg-type]
         self._last = cmd
         self._valid, self._reason = True, ""
         self._f_xi, self._q_r, self._thrust, self._torque = f_xi, q_r, thrust, tau
+        self._tilt_lim, self._thrust_lim, self._dt_clamped = tilt_lim, thrust_lim, dt_clamped
+        self._torque_sat = sat  # type: ignore[assignment]
+        return cmd
+
+    def _batch_command(self, ok: ew.Real, thrust: ew.Real, tau: Vec3, q_m: Quat,
+                       omega_m: Vec3, sat: tuple, f_xi: Vec3, q_r: Quat, tilt_lim: ew.Real,
+                       thrust_lim: ew.Real, dt_clamped: bool) -> Command:
+        """The checks of `update` per vehicle: finite, within the rate and thrust limits."""
+        v = self.params.vehicle
+        rate_max, t_max = v.rate_max_rad_s, v.thrust_max_n
+        # |F_xi| rounded one step over the vehicle's own limit is that limit (as `update`).
+        thrust = ew.where((thrust > t_max) & (thrust <= t_max * (1.0 + 1e-9)), t_max, thrust)
+        fin = ew.isfinite(thrust + tau[0] + tau[1] + tau[2] + omega_m[0] + omega_m[1]
+                          + omega_m[2])
+        valid = (ok & fin & (abs(omega_m[0]) <= rate_max[0]) & (abs(omega_m[1]) <= rate_max[1])
+                 & (abs(omega_m[2]) <= rate_max[2]) & (thrust >= 0.0) & (thrust <= t_max))
+        last = self._last
+        w = ew.where
+        cmd = Command(w(valid, thrust, last.thrust_n),
+                      tuple(w(valid, tau[i], last.torque_frd_nm[i]) for i in range(3)),
+                      tuple(w(valid, q_m[i], last.q_m_wxyz[i]) for i in range(4)),
+                      tuple(w(valid, omega_m[i], last.omega_m_frd_rad_s[i]) for i in range(3)),
+                      valid, ())  # type: ignore[arg-type]
+        self._last = cmd
+        self._valid, self._reason = valid, ""
+        self._f_xi, self._q_r, self._thrust, self._torque = f_xi, q_r, cmd.thrust_n, tau
         self._tilt_lim, self._thrust_lim, self._dt_clamped = tilt_lim, thrust_lim, dt_clamped
         self._torque_sat = sat  # type: ignore[assignment]
         return cmd

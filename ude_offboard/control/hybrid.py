@@ -76,11 +76,16 @@ leaves signs, frames, the scalar threshold and sigma open. The choices made here
    - margins x 45, y 44.5 deg (torque cut), 49 deg (tilt cut), z 67.5, yaw 57.6 deg.
    The law has no integral action, so it leaves a steady error under a constant disturbance:
    that is the point of the comparison.
+8. Batches (docs/design.md §14): for arrays of vehicles sigma, the saturation flags and the
+   hysteresis act per element (h and the jump count are then arrays; `saturated` names an
+   axis when any vehicle saturates it).
 """
 
 from __future__ import annotations
 
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
+from ude_offboard.control.elementwise import ndarray
 from ude_offboard.control.params import HybridParams, VehicleParams
 from ude_offboard.control.quaternion import Quat
 from ude_offboard.control.types import Measurement, Reference
@@ -91,6 +96,8 @@ __all__ = ["HybridAttitude", "HybridParams", "HybridPosition", "saturate"]
 
 def saturate(x: float) -> float:
     """sigma: the linear saturation clip(x, -1, 1)."""
+    if x.__class__ is ndarray:
+        return ew.clip(x, -1.0, 1.0)
     return -1.0 if x < -1.0 else (1.0 if x > 1.0 else x)
 
 
@@ -131,12 +138,14 @@ class HybridPosition:
                 xi_e[i] = ref.pos_ned_m[i] - xi[i]
                 l1 = p.lambda1[i]
                 s1 = p.k1[i] / l1 * xi_e[i]
-                if abs(s1) > 1.0:
+                big = abs(s1) > 1.0
+                if big is not False and ew.any_(big):
                     sat.append(f"hybrid.inner[{i}]")
                 inner = l1 * saturate(s1)
             l2 = p.lambda2[i]
             s2 = p.k2[i] / l2 * (v_e[i] + inner)
-            if abs(s2) > 1.0:
+            big = abs(s2) > 1.0
+            if big is not False and ew.any_(big):
                 sat.append(f"hybrid.outer[{i}]")
             fb[i] = l2 * saturate(s2)
             out[i] = ff - fb[i]
@@ -186,11 +195,17 @@ class HybridAttitude:
         energy = (ju[0] * (e1 * e1 + wt[0] * wt[0]) + ju[1] * (e2 * e2 + wt[1] * wt[1])
                   + ju[2] * (e3 * e3 + wt[2] * wt[2]))
         if self._h is None:
-            self._h = 1 if qe0 >= 0.0 else -1
-        elif (self._h * qe0 < -p.delta
-              and (not p.energy_gate or energy <= self._threshold)):
-            self._h = 1 if qe0 > 0.0 else -1
-            self.jumps += 1
+            self._h = ew.where(qe0 >= 0.0, 1, -1)
+        else:
+            jump = self._h * qe0 < -p.delta
+            if p.energy_gate:
+                jump = jump & (energy <= self._threshold)
+            if jump.__class__ is ndarray:  # per vehicle
+                self._h = ew.where(jump, ew.where(qe0 > 0.0, 1, -1), self._h)
+                self.jumps = self.jumps + jump
+            elif jump:
+                self._h = ew.where(qe0 > 0.0, 1, -1)
+                self.jumps += 1
         h = self._h
         # Feed-forward (item 5): J (R' dw_r - w~ x w_bar) + w_bar x J w_bar.
         c = cross(wt, wb)

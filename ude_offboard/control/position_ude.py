@@ -25,13 +25,16 @@ When an axis goes from "off" (or from reset) to "pos"/"vel" its integral is init
 Anti-windup: the integrals of the horizontal axes stop while the tilt limit is active, and all
 integrals stop while the thrust limit is active (conditional integration; the limits are those
 of thrust_vectoring.limit_force, applied here before the command leaves).
+
+One vehicle (floats) or a batch (arrays, docs/design.md §14): the axis modes and the
+enabled flags are the same for every vehicle of a batch; the limits are per element.
 """
 
 from __future__ import annotations
 
 import math
-from math import sqrt
 
+from ude_offboard.control.elementwise import sqrt
 from ude_offboard.control.params import PositionUdeParams, VehicleParams
 from ude_offboard.control.thrust_vectoring import limit_force
 from ude_offboard.control.types import Measurement, Reference
@@ -137,12 +140,19 @@ class PositionUde:
         f_raw = (-m * u[0], -m * u[1], m * (g - u[2]))  # F_xi = m (g - u_xi)
         f, tilt_lim, thrust_lim = limit_force(
             f_raw, self.params.thrust_min_n, self.params.thrust_max_n, self._tan_tilt)
+        # Conditional integration; a held batch axis steps by a 0/1 factor (x 1.0, + 0.0
+        # exact), one mask per axis.
+        hold_xy = thrust_lim | tilt_lim
         for i in range(3):
-            if self.enabled[i] and not thrust_lim and not (tilt_lim and i < 2):
-                integral[i] += w[i] * dt_s
+            if self.enabled[i]:
+                hold = hold_xy if i < 2 else thrust_lim
+                if hold is not True:
+                    step = w[i] * dt_s
+                    integral[i] += step if hold is False else step * (hold ^ True)
         self.u_prev = u
         self._q_prev, self._v_prev = q, v
-        self._thrust_prev = sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2]
+        self._thrust_prev = math.sqrt(f2) if f2.__class__ is float else sqrt(f2)
         self.pos_err, self.vel_err = pos_err, vel_err
         self.d_xi_hat = (d_hat[0], d_hat[1], d_hat[2])
         self.d_xi_law = (d_law[0], d_law[1], d_law[2])

@@ -3,6 +3,9 @@
 q = [q0, q1, q2, q3] = [cos(beta/2), r sin(beta/2)] (paper Section II.A); a body vector
 r_B maps to the inertial frame as [0, r_I] = q (x) [0, r_B] (x) q*. This is the order of
 MAVLink's ATTITUDE_QUATERNION q1..q4 and SET_ATTITUDE_TARGET.q.
+
+Each component is a float (one vehicle) or an array of shape (N,) (N vehicles, structure of
+arrays): every function here takes either (control/elementwise.py, docs/design.md §14).
 """
 
 from __future__ import annotations
@@ -10,6 +13,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
+from ude_offboard.control import elementwise as ew
+from ude_offboard.control.elementwise import BATCH, SCALAR, ndarray
 from ude_offboard.control.vec import Vec3, cross, dot, norm
 
 Quat = tuple[float, float, float, float]
@@ -18,10 +25,14 @@ IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 
 
 def quat(q: Sequence[float]) -> Quat:
-    """Coerce any length-4 sequence of numbers to a float tuple (ValueError otherwise)."""
+    """Coerce any length-4 sequence of numbers to a float tuple (ValueError otherwise);
+    components that are arrays (a batch of vehicles) are kept as they are."""
     if len(q) != 4:
         raise ValueError(f"expected a quaternion of length 4, found length {len(q)}")
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+    a, b, c, d = q
+    if a.__class__ is ndarray:
+        return (a, b, c, d)
+    return (float(a), float(b), float(c), float(d))
 
 
 def multiply(q: Quat, p: Quat) -> Quat:
@@ -41,13 +52,22 @@ def conjugate(q: Quat) -> Quat:
 
 
 def qnorm(q: Quat) -> float:
-    return math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    s = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
+    return np.sqrt(s) if s.__class__ is ndarray else math.sqrt(s)
 
 
-def normalize(q: Quat) -> Quat:
-    """Scale to unit norm; the zero quaternion (no attitude) maps to the identity."""
-    n = qnorm(q)
-    if n == 0.0 or not math.isfinite(n):
+def normalize(q: Quat, n: float | None = None) -> Quat:
+    """Scale to unit norm; the zero quaternion (no attitude) maps to the identity. `n`: the
+    norm, when the caller has it already."""
+    if n is None:
+        n = qnorm(q)
+    if n.__class__ is ndarray:
+        bad = (n == 0.0) | ~np.isfinite(n)
+        if bad.any():  # those vehicles take the identity, per element
+            q = (np.where(bad, 1.0, q[0]), np.where(bad, 0.0, q[1]),
+                 np.where(bad, 0.0, q[2]), np.where(bad, 0.0, q[3]))
+            n = np.where(bad, 1.0, n)
+    elif n == 0.0 or not math.isfinite(n):
         return IDENTITY
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
@@ -93,13 +113,30 @@ def exp_map(omega: Vec3, dt_s: float) -> Quat:
     """
     half = 0.5 * dt_s
     hx, hy, hz = omega[0] * half, omega[1] * half, omega[2] * half
-    theta = math.sqrt(hx * hx + hy * hy + hz * hz)
-    if theta < 1e-8:
-        # Taylor: sin(t)/t = 1 - t^2/6, exact to double precision here.
-        k = 1.0 - theta * theta / 6.0
-        return (1.0 - 0.5 * theta * theta, hx * k, hy * k, hz * k)
-    k = math.sin(theta) / theta
-    return (math.cos(theta), hx * k, hy * k, hz * k)
+    theta = hx * hx + hy * hy + hz * hz
+    o = BATCH if theta.__class__ is ndarray else SCALAR
+    theta = o.sqrt(theta)
+    small = theta < 1e-8
+    t = theta
+    if o.batch:
+        t = np.where(small, 1.0, theta)  # the exact form where it is defined
+    elif small:
+        k = _sinc_taylor(theta)
+        return (_cos_taylor(theta), hx * k, hy * k, hz * k)
+    k, c = o.sin(t) / t, o.cos(t)
+    if o.batch:  # both forms, selected per element
+        k = np.where(small, _sinc_taylor(theta), k)
+        c = np.where(small, _cos_taylor(theta), c)
+    return (c, hx * k, hy * k, hz * k)
+
+
+def _sinc_taylor(t: float) -> float:
+    """sin(t)/t = 1 - t^2/6 below 1e-8, exact to double precision there."""
+    return 1.0 - t * t / 6.0
+
+
+def _cos_taylor(t: float) -> float:
+    return 1.0 - 0.5 * t * t
 
 
 def integrate(q: Quat, omega_body: Vec3, dt_s: float) -> Quat:
@@ -115,9 +152,9 @@ def derivative(q: Quat, omega_body: Vec3) -> Quat:
 
 def from_euler_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quat:
     """Aerospace ZYX (yaw, then pitch, then roll) Euler angles to a quaternion."""
-    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
-    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
-    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    cr, sr = ew.cos(0.5 * roll_rad), ew.sin(0.5 * roll_rad)
+    cp, sp = ew.cos(0.5 * pitch_rad), ew.sin(0.5 * pitch_rad)
+    cy, sy = ew.cos(0.5 * yaw_rad), ew.sin(0.5 * yaw_rad)
     return (
         cr * cp * cy + sr * sp * sy,
         sr * cp * cy - cr * sp * sy,
@@ -129,17 +166,17 @@ def from_euler_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quat:
 def to_euler_zyx(q: Quat) -> Vec3:
     """(roll, pitch, yaw) in radians, for reporting only: singular at pitch = +/-90 deg."""
     q0, q1, q2, q3 = normalize(q)
-    roll = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
-    s = max(-1.0, min(1.0, 2.0 * (q0 * q2 - q3 * q1)))
-    pitch = math.asin(s)
-    yaw = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+    roll = ew.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
+    s = ew.clip(2.0 * (q0 * q2 - q3 * q1), -1.0, 1.0)
+    pitch = np.arcsin(s) if s.__class__ is ndarray else math.asin(s)
+    yaw = ew.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
     return (roll, pitch, yaw)
 
 
 def tilt_rad(q: Quat) -> float:
     """Angle between body b3 (down) and inertial i3 (down): 0 when level."""
     b3 = rotate(q, (0.0, 0.0, 1.0))
-    return math.acos(max(-1.0, min(1.0, b3[2])))
+    return ew.acos(ew.clip(b3[2], -1.0, 1.0))
 
 
 def angle_between(q: Quat, p: Quat) -> float:

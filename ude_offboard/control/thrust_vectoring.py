@@ -11,12 +11,18 @@ points up), limits the tilt of r_F from up to tilt_max, and the total thrust to 
 keeping the vertical component first (altitude has priority over horizontal acceleration).
 `tilt_quaternion` itself stays finite for every direction: it evaluates
 1 + (-b3).r_F = 1 - r_z without cancellation, and returns a half-turn about b1 exactly at +b3.
+
+For a batch of vehicles (arrays, docs/design.md §14) each limit and branch acts per element;
+the limit flags are then masks.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from ude_offboard.control.elementwise import BATCH, SCALAR, ndarray
 from ude_offboard.control.quaternion import Quat
 from ude_offboard.control.vec import Vec3
 
@@ -26,51 +32,67 @@ def limit_force(f_xi: Vec3, thrust_min_n: float, thrust_max_n: float,
     """Apply the thrust and tilt limits to F_xi; returns (F_xi limited, tilt_limited,
     thrust_limited)."""
     fx, fy, fz = f_xi
-    thrust_limited = False
-    tilt_limited = False
-    if fz < thrust_min_n:
-        fz = thrust_min_n
-        thrust_limited = True
-    elif fz > thrust_max_n:
-        fz = thrust_max_n
-        thrust_limited = True
-    h = math.sqrt(fx * fx + fy * fy)
+    o = BATCH if fz.__class__ is ndarray else SCALAR
+    batch = o.batch
+    thrust_limited = (fz < thrust_min_n) | (fz > thrust_max_n)
+    if batch or thrust_limited:
+        fz = o.clip(fz, thrust_min_n, thrust_max_n)
+    h = o.sqrt(fx * fx + fy * fy)
     h_max = fz * tan_tilt_max
-    if h > h_max:
-        tilt_limited = True
-    h_thrust = math.sqrt(max(0.0, thrust_max_n * thrust_max_n - fz * fz))
-    if h_thrust < h_max:
-        h_max = h_thrust
-        if h > h_max:
-            thrust_limited = True
-    if h > h_max:
-        k = h_max / h
-        fx *= k
-        fy *= k
-    return (fx, fy, fz), tilt_limited, thrust_limited
+    tilt_limited = h > h_max
+    h_thrust = o.sqrt(o.maximum(0.0, thrust_max_n * thrust_max_n - fz * fz))
+    by_thrust = h_thrust < h_max  # the total thrust bounds the horizontal part
+    if batch or by_thrust:
+        h_max = o.minimum(h_max, h_thrust)
+        thrust_limited = thrust_limited | (by_thrust & (h > h_max))
+    over = h > h_max
+    if batch:  # a factor of 1 (exact) where not over
+        h, h_max = np.where(over, h, 1.0), np.where(over, h_max, 1.0)
+    elif not over:
+        return (fx, fy, fz), tilt_limited, thrust_limited
+    k = h_max / h
+    return (fx * k, fy * k, fz), tilt_limited, thrust_limited
 
 
 def tilt_quaternion(r_f: Vec3) -> Quat:
     """Eq (13): the rotation without yaw taking -b3 to the unit direction r_F."""
     rx, ry, rz = r_f
-    # 1 + (-b3).r_F = 1 - rz; for rz near +1 use (rx^2 + ry^2) / (1 + rz) (no cancellation).
-    c = (rx * rx + ry * ry) / (1.0 + rz) if rz > 0.0 else 1.0 - rz
+    # 1 + (-b3).r_F = 1 - rz; for rz near +1 use (rx^2 + ry^2) / (1 + rz) (no cancellation;
+    # |rz| only where a batch does not select it: 1 + |rz| >= 1).
+    c = 1.0 - rz
+    up = rz > 0.0
+    batch = up.__class__ is ndarray
+    if batch or up:
+        c_up = (rx * rx + ry * ry) / (1.0 + abs(rz))
+        c = np.where(up, c_up, c) if batch else c_up
     # (-b3) x r_F = (0, 0, -1) x r_F = (ry, -rx, 0)
-    n = math.sqrt(c * c + rx * rx + ry * ry)
-    if n < 1e-150:
-        return (0.0, 1.0, 0.0, 0.0)  # r_F = +b3: a half-turn about b1 (any horizontal axis)
+    n = c * c + rx * rx + ry * ry
+    n = np.sqrt(n) if n.__class__ is ndarray else math.sqrt(n)
+    down = n < 1e-150  # r_F = +b3: a half-turn about b1 (any horizontal axis)
+    if down.__class__ is ndarray:
+        if down.any():  # those vehicles: (c, ry, -rx) / n = (0, 1, 0)
+            c, rx = np.where(down, 0.0, c), np.where(down, 0.0, rx)
+            ry, n = np.where(down, 1.0, ry), np.where(down, 1.0, n)
+    elif down:
+        return (0.0, 1.0, 0.0, 0.0)
     return (c / n, ry / n, -rx / n, 0.0)
 
 
 def attitude_from_force(f_xi: Vec3, yaw_rad: float) -> tuple[float, Quat]:
     """(F, q_r) for a (limited) F_xi and heading psi_r: eq (13) then the yaw rotation."""
     fx, fy, fz = f_xi
-    f = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if f == 0.0:
-        r = (0.0, 0.0, -1.0)
-    else:
-        r = (-fx / f, -fy / f, -fz / f)
-    a0, a1, a2, _ = tilt_quaternion(r)
-    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+    f = fx * fx + fy * fy + fz * fz
+    o = BATCH if f.__class__ is ndarray else SCALAR
+    f = o.sqrt(f)
+    zero = f == 0.0  # no force: r_F straight up, -(0, 0, 1) / 1
+    d = f
+    if zero.__class__ is ndarray:
+        if zero.any():
+            d, fz = np.where(zero, 1.0, f), np.where(zero, 1.0, fz)
+    elif zero:
+        d = fz = 1.0
+    a0, a1, a2, _ = tilt_quaternion((-fx / d, -fy / d, -fz / d))
+    h = 0.5 * yaw_rad
+    cy, sy = (np.cos(h), np.sin(h)) if h.__class__ is ndarray else (o.cos(h), o.sin(h))
     # (a0, a1, a2, 0) (x) (cy, 0, 0, sy), expanded.
     return f, (a0 * cy, a1 * cy + a2 * sy, a2 * cy - a1 * sy, a0 * sy)

@@ -1,16 +1,19 @@
 """Value types crossing the control core's boundary: what it measures, what it is asked
 to track, and what it commands. Units and frames are in the field names (docs/design.md §1).
 
-Vectors are accepted as any length-3/4 sequence of floats and stored as float tuples.
+Vectors are accepted as any length-3/4 sequence of floats and stored as float tuples; a
+batch of vehicles stores a tuple of arrays (docs/design.md §14).
 Construction never raises on non-finite values: the controllers flag them instead.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
+from ude_offboard.control.elementwise import ndarray
 from ude_offboard.control.quaternion import IDENTITY, Quat, quat
 from ude_offboard.control.vec import ZERO3, Vec3, is_finite, vec3
 
@@ -37,13 +40,10 @@ class Measurement:
         object.__setattr__(self, "accel_frd_m_s2", vec3(self.accel_frd_m_s2))
 
     def is_finite(self) -> bool:
-        return (
-            is_finite(self.pos_ned_m)
-            and is_finite(self.vel_ned_m_s)
-            and is_finite(self.q_wxyz)
-            and is_finite(self.omega_frd_rad_s)
-            and is_finite(self.accel_frd_m_s2)
-        )
+        """Every value finite (a mask for a batch); one sum, as vec.is_finite."""
+        s = (sum(self.pos_ned_m) + sum(self.vel_ned_m_s) + sum(self.q_wxyz)
+             + sum(self.omega_frd_rad_s) + sum(self.accel_frd_m_s2))
+        return math.isfinite(s) if s.__class__ is float else is_finite((s,))
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,28 +63,25 @@ class Reference:
         object.__setattr__(self, "pos_ned_m", vec3(self.pos_ned_m))
         object.__setattr__(self, "vel_ned_m_s", vec3(self.vel_ned_m_s))
         object.__setattr__(self, "acc_ned_m_s2", vec3(self.acc_ned_m_s2))
-        object.__setattr__(self, "yaw_rad", float(self.yaw_rad))
+        if self.yaw_rad.__class__ is not ndarray:  # an array: one heading per vehicle
+            object.__setattr__(self, "yaw_rad", float(self.yaw_rad))
         modes = tuple(self.axis_modes)
         if len(modes) != 3 or any(m not in AXIS_MODES for m in modes):
             raise ValueError(f"axis_modes: expected 3 of {AXIS_MODES}, found {modes!r}")
         object.__setattr__(self, "axis_modes", modes)
         if self.attitude_wxyz is not None:
             object.__setattr__(self, "attitude_wxyz", quat(self.attitude_wxyz))
-        if self.thrust_n is not None:
+        if self.thrust_n is not None and self.thrust_n.__class__ is not ndarray:
             object.__setattr__(self, "thrust_n", float(self.thrust_n))
 
     def is_finite(self) -> bool:
-        ok = (
-            is_finite(self.pos_ned_m)
-            and is_finite(self.vel_ned_m_s)
-            and is_finite(self.acc_ned_m_s2)
-            and is_finite((self.yaw_rad,))
-        )
+        """Every value finite (a mask for a batch); one sum, as vec.is_finite."""
+        s = sum(self.pos_ned_m) + sum(self.vel_ned_m_s) + sum(self.acc_ned_m_s2) + self.yaw_rad
         if self.attitude_wxyz is not None:
-            ok = ok and is_finite(self.attitude_wxyz)
+            s = s + sum(self.attitude_wxyz)
         if self.thrust_n is not None:
-            ok = ok and is_finite((self.thrust_n,))
-        return ok
+            s = s + self.thrust_n
+        return math.isfinite(s) if s.__class__ is float else is_finite((s,))
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,6 +100,26 @@ class Command:
     omega_m_frd_rad_s: Vec3 = ZERO3
     valid: bool = False
     saturated: tuple[str, ...] = field(default=())  # names of limits active this step
+
+
+_COMMAND_SLOTS = tuple(Command.__dict__[f].__set__ for f in (  # type: ignore[attr-defined]
+    "thrust_n", "torque_frd_nm", "q_m_wxyz", "omega_m_frd_rad_s", "valid", "saturated"))
+
+
+def command(thrust_n: float, torque_frd_nm: Vec3, q_m_wxyz: Quat, omega_m_frd_rad_s: Vec3,
+            valid: bool, saturated: tuple[str, ...]) -> Command:
+    """`Command(...)` in half the time (the frozen dataclass's __init__ goes through
+    object.__setattr__ per field: 2 us of the 200 Hz step; this sets the slots directly).
+    The same object: equal, hashable, frozen."""
+    c = object.__new__(Command)
+    s0, s1, s2, s3, s4, s5 = _COMMAND_SLOTS
+    s0(c, thrust_n)
+    s1(c, torque_frd_nm)
+    s2(c, q_m_wxyz)
+    s3(c, omega_m_frd_rad_s)
+    s4(c, valid)
+    s5(c, saturated)
+    return c
 
 
 @runtime_checkable

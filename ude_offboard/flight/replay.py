@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from ude_offboard.control import Cascade
@@ -27,6 +28,7 @@ from ude_offboard.link.profiles import Output
 from ude_offboard.log import read_log
 
 MIN_SPEED, MAX_SPEED = 1e-3, 1e3  # resend pace: slower than real time by 1000x at most
+PROGRESS_EVERY = 200  # steps or frames between progress calls (a display needs no more)
 COMPARED = ("valid", "thrust_n", "torque_frd_nm", "q_m_wxyz", "omega_m_frd_rad_s", "q_r_wxyz")
 SETPOINTS = ("SET_ATTITUDE_TARGET", "SET_ACTUATOR_CONTROL_TARGET")
 
@@ -81,7 +83,9 @@ def _same(a: object, b: object) -> bool:
     return a == b
 
 
-def rerun(path: str, max_reported: int = 10) -> RerunResult:
+def rerun(path: str, max_reported: int = 10,
+          progress: Callable[[int, int], None] | None = None) -> RerunResult:
+    """`progress(steps replayed, steps logged)` is called every PROGRESS_EVERY steps."""
     contents = read_log(path)
     res = RerunResult(truncated=contents.truncated,
                       recovered_messages=contents.recovered_messages)
@@ -116,6 +120,8 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
         rec = records[k]
         k += 1
         res.steps += 1
+        if progress is not None and k % PROGRESS_EVERY == 0:
+            progress(k, len(records))
         if rec["t_s"] != sample.t_s:
             res.mismatch_count += 1
             res.mismatches.append(f"step {k}: telemetry time {sample.t_s} != logged {rec['t_s']}")
@@ -170,8 +176,10 @@ def rerun(path: str, max_reported: int = 10) -> RerunResult:
     return res
 
 
-def resend(path: str, url: str, speed: float = 1.0) -> int:
-    """Send the logged vehicle frames to `url` at the recorded pace; returns frames sent."""
+def resend(path: str, url: str, speed: float = 1.0,
+           progress: Callable[[int, int], None] | None = None) -> int:
+    """Send the logged vehicle frames to `url` at the recorded pace; returns frames sent.
+    `progress(frames sent, frames)` is called every PROGRESS_EVERY frames."""
     if not MIN_SPEED <= speed <= MAX_SPEED:
         raise ConfigError("--speed", f"a number in [{MIN_SPEED:g}, {MAX_SPEED:g}]", speed)
     contents = read_log(path)
@@ -182,7 +190,9 @@ def resend(path: str, url: str, speed: float = 1.0) -> int:
     try:
         t0_log = frames[0].log_time_ns
         t0 = time.monotonic()
-        for f in frames:
+        for i, f in enumerate(frames, 1):
+            if progress is not None and i % PROGRESS_EVERY == 0:
+                progress(i, len(frames))
             due = t0 + (f.log_time_ns - t0_log) * 1e-9 / speed
             delay = due - time.monotonic()
             if delay > 0:

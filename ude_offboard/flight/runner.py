@@ -34,11 +34,15 @@ from typing import Any
 from ude_offboard.config import key_fingerprint, read_signing_key, resolve_params
 from ude_offboard.control import Cascade, Command, Measurement
 from ude_offboard.control.params import ControllerParams
+from ude_offboard.errors import ConfigError
+from ude_offboard.flight.event_levels import event_level
+from ude_offboard.flight.planned_path import planned_path
 from ude_offboard.flight.spec import (
     FlightSpec,
     build_mission,
     control_step,
     log_metadata,
+    mission_abort,
     mission_origin,
     start_mission,
 )
@@ -49,6 +53,8 @@ from ude_offboard.flight.verdict import (
     VerdictTracker,
 )
 from ude_offboard.link import Link, OffboardSession, SessionConfig, get_profile
+from ude_offboard.link.connection import parse_connection
+from ude_offboard.link.serial_budget import check_serial_budget
 from ude_offboard.link.session import EventKind
 from ude_offboard.log import FlightLogWriter
 
@@ -75,10 +81,41 @@ class FlightResult:
     stopped_cleanly: bool = False  # the session ended STOPPED (not fail-stopped)
     reason: str = ""
     verdict: Verdict | None = None  # set when run() returns
+    round_trip_s: float | None = None  # the last TIMESYNC round trip (None: no answer)
 
     @property
     def passed(self) -> bool:
         return self.verdict is not None and self.verdict.passed
+
+
+class StatusLine(str):
+    """A line for the `status` callback: the text, printable as it is, with the figures it
+    states as attributes, so that a display can draw them its own way (the CLI: a live line
+    with the mission's progress and ETA on a terminal, cli/display.py). Times are mission
+    time (0 when the session became ACTIVE, docs/design.md §10) beside the vehicle's."""
+
+    event: str  # the event's kind, "" for the periodic status line
+    t_s: float  # vehicle time, s
+    t_mission_s: float | None  # mission time, s; None before the session is ACTIVE
+    plan_s: float  # the mission's planned length, mission s (its progress: t_mission_s / plan_s)
+    stage: str  # the mission stage, or the session's state before and after the mission
+    error_m: float | None  # |position error|, m; None when no reference is flown
+    setpoint_rate_hz: float | None  # setpoints sent over the last vehicle second
+
+    def __new__(cls, text: str, *, event: str, t_s: float, t_mission_s: float | None,
+                plan_s: float, stage: str, error_m: float | None = None,
+                setpoint_rate_hz: float | None = None) -> StatusLine:
+        line = super().__new__(cls, text)
+        line.event, line.t_s, line.t_mission_s = event, t_s, t_mission_s
+        line.plan_s, line.stage, line.error_m = plan_s, stage, error_m
+        line.setpoint_rate_hz = setpoint_rate_hz
+        return line
+
+
+def format_times(t_mission_s: float | None, t_s: float) -> str:
+    """Mission time with the vehicle's beside it, as every status and event line shows them."""
+    mission = "      -" if t_mission_s is None else f"{t_mission_s:7.2f}"
+    return f"{mission} s (vehicle {t_s:7.2f} s)"
 
 
 class Runner:
@@ -105,7 +142,8 @@ class Runner:
             get_profile(spec.profile), params.vehicle,
             SessionConfig(output=spec.output, rate_hz=spec.rate_hz, stale_s=spec.stale_s,
                           min_rate_hz=spec.min_rate_hz, max_rtt_s=spec.max_rtt_s,
-                          arm_order=spec.arm_order, target_system=spec.vehicle_sysid),
+                          arm_order=spec.arm_order, target_system=spec.vehicle_sysid,
+                          set_params=spec.set_params, arming_delay_s=spec.arming_delay_s),
         )
         self.stop_requested = threading.Event()
         self.result = FlightResult(log_path=spec.log_path)
@@ -143,9 +181,21 @@ class Runner:
         self.result.events.append(rec)
         self.verdict.on_event(rec, active=self._t_active is not None)
         if self.log is not None:
-            self.log.write_event(self.log_time_ns(), kind, text, t_s=t_s)
+            self.log.write_event(self.log_time_ns(), kind, text, level=event_level(kind, text),
+                                 t_s=t_s)
         if self.status is not None:
-            self.status(f"[{kind}] {text}")
+            t_m = self._mission_time(self._vehicle_t_s)
+            self.status(StatusLine(
+                f"{format_times(t_m, self._vehicle_t_s)}  [{kind}] {text}", event=kind,
+                t_s=self._vehicle_t_s, t_mission_s=t_m, plan_s=self.plan_s,
+                stage=self._stage_name()))
+
+    def _mission_time(self, t_s: float) -> float | None:
+        return None if self._t_active is None else t_s - self._t_active
+
+    def _stage_name(self) -> str:
+        active = self._t_active is not None and self.session.active
+        return self.mission.stage_name if active else self.session.state.name
 
     def _lock_peer(self, heartbeat: Any, now: float) -> None:
         """The vehicle is found: from now on only its address is heard and written to."""
@@ -160,7 +210,7 @@ class Runner:
         steps = self.result.active_steps
         span = (self._t_last_step - self._t_active) if self._t_active is not None else 0.0
         rate = f"{(steps - 1) / span:.1f} Hz" if steps > 1 and span > 0 else "-"
-        rtt = s.round_trip.rtt_s
+        rtt = self.result.round_trip_s = s.round_trip.rtt_s
         sg = self.link.signing_counters
         signing = (f"; signing: {sg['good']} good, {sg['bad_signature']} bad signatures, "
                    f"{sg['rejected']} unsigned or replayed rejected") if self.link.signed else ""
@@ -174,8 +224,8 @@ class Runner:
     def finish(self) -> FlightResult:
         """The verdict, into the result and the log (an event and a metadata record)."""
         self._link_summary()
-        if self.session.landing_unconfirmed:
-            self.verdict.fail(f"landing not confirmed: {self.session.landing_unconfirmed}")
+        if self.session.landing.unconfirmed:
+            self.verdict.fail(f"landing not confirmed: {self.session.landing.unconfirmed}")
         res = self.result
         finished = res.completed or (self.stop_requested.is_set() and res.stopped_cleanly
                                      and res.reason in ("stopped", "interrupted"))
@@ -308,6 +358,11 @@ class Runner:
                 self.result.reason = f"geofence: {why}"
                 self.stop_requested.set()
                 self._send(self.session.abort(now, f"geofence breach: {why}"))
+        why = mission_abort(self.mission) if active else None
+        if why is not None and not self.stop_requested.is_set():
+            self.result.reason = f"aborted: {why}"
+            self.stop_requested.set()
+            self._send(self.session.abort(now, f"mission abort: {why}"))
         if active and not self.stop_requested.is_set() and t_m >= self.plan_s:
             self.result.completed = True
             self.result.reason = "mission complete"
@@ -353,6 +408,8 @@ class Runner:
         self.log.write_pose(t_ns, "actual", meas.pos_ned_m, meas.q_wxyz)
         if active:
             self.log.write_pose(t_ns, "reference", pos_ref, cmd.q_m_wxyz)
+            if t_m == 0.0:  # the first controlled step, its setpoint sent: the planned path
+                self.log.write_path(t_ns, planned_path(self.mission, meas, self.plan_s))
 
     def _print_status(self, sample: Any, meas: Measurement, ref: Any, active: bool,
                       now: float) -> None:
@@ -360,17 +417,21 @@ class Runner:
         if self.status is None or wall - self._last_status < 1.0:
             return
         self._last_status = wall
+        error_m = None
         if ref is not None:
             e = [r - p for r, p in zip(ref.pos_ned_m, meas.pos_ned_m, strict=True)]
-            err = f"|e| {math.sqrt(sum(x * x for x in e)) * 1000:7.1f} mm"
-        else:
-            err = "|e|       - mm"
+            error_m = math.sqrt(sum(x * x for x in e))
+        err = "|e|       - mm" if error_m is None else f"|e| {error_m * 1000:7.1f} mm"
         stage = self.mission.stage_name if active else self.session.state.name
         rate = 0.0
         recent = [t for t in self._sent_times if t > sample.t_s - 1.0]
         if len(recent) > 1:
             rate = (len(recent) - 1) / max(recent[-1] - recent[0], 1e-9)
-        self.status(f"t {sample.t_s:7.2f} s  stage {stage:<10} {err}  setpoints {rate:5.1f} Hz")
+        t_m = self._mission_time(sample.t_s)  # after the mission too: the landing
+        self.status(StatusLine(
+            f"{format_times(t_m, sample.t_s)}  stage {stage:<10} {err}  setpoints "
+            f"{rate:5.1f} Hz", event="", t_s=sample.t_s, t_mission_s=t_m, plan_s=self.plan_s,
+            stage=stage, error_m=error_m, setpoint_rate_hz=rate))
 
 
 def fly(spec: FlightSpec, params: ControllerParams | None = None,
@@ -386,6 +447,12 @@ def fly(spec: FlightSpec, params: ControllerParams | None = None,
     params = params or resolve_params(spec.config_path, spec.preset, spec.controller)
     build_mission(spec, params)  # a bad mission fails here, before any log is (over)written
     key = read_signing_key(spec.signing_key_file) if spec.signing_key_file else None
+    conn = parse_connection(spec.connect)
+    if conn.kind == "serial":  # a UART too slow for the rates asked is refused, with the sum
+        why = check_serial_budget(conn.baud, get_profile(spec.profile).telemetry, spec.output,
+                                  spec.rate_hz, signed=key is not None)
+        if why is not None:
+            raise ConfigError("connect", "a serial baud rate that carries the flight", why)
     extra = dict(extra_metadata or {})
     # The log says whether the flight was signed and by which key (a fingerprint), never
     # the key itself.

@@ -82,11 +82,15 @@ class _Touchdowns:
 def fly_simulated(spec_args: dict[str, Any], scenario_: str | Scenario, seed: int = 0,
                   lockstep: bool = True, status: Callable[[str], None] | None = None,
                   params: ControllerParams | None = None,
-                  extra_metadata: dict[str, Any] | None = None) -> FlightResult:
+                  extra_metadata: dict[str, Any] | None = None,
+                  stack: str = "mambo", vehicle_params: dict[str, float] | None = None
+                  ) -> FlightResult:
     """Fly against the bundled simulated vehicle on loopback UDP (the vehicle in a thread).
 
     `spec_args` are FlightSpec fields other than `connect`; `scenario_` is a bundled
-    scenario's name, a TOML path or a Scenario."""
+    scenario's name, a TOML path or a Scenario. `stack` is the flight stack the vehicle
+    plays ("mambo", "px4" or "ardupilot": sim_vehicle/flight_stack.py), `vehicle_params`
+    its parameter overrides (e.g. {"GUID_OPTIONS": 8, "ATC_ANGLE_BOOST": 0})."""
     port = _free_udp_port()
     if lockstep:
         spec_args = {"stale_s": LOCKSTEP_STALE_S, **spec_args}
@@ -101,14 +105,15 @@ def fly_simulated(spec_args: dict[str, Any], scenario_: str | Scenario, seed: in
     def start_vehicle(_: Link) -> None:
         sim = SimVehicle(f"udpout:127.0.0.1:{port}", scenario=sc, vehicle=params.vehicle,
                          lockstep=lockstep, seed=seed, lockstep_timeout_s=LOCKSTEP_STALE_S,
-                         signing_key=key)
+                         signing_key=key, stack=stack, params=vehicle_params)
         sim.start()
         sims.append(sim)
 
     clock = SessionClock.VEHICLE if lockstep else SessionClock.WALL
     described = scenario_ if isinstance(scenario_, str) else sc.as_dict()
     extra = {"simulation": {"scenario": described, "seed": seed, "lockstep": lockstep,
-                            "session_clock": str(clock)}, **(extra_metadata or {})}
+                            "session_clock": str(clock), "stack": stack},
+             **(extra_metadata or {})}
     try:
         return fly(spec, params, status=status, extra_metadata=extra,
                    on_link_open=start_vehicle, session_clock=clock,

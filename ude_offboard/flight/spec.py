@@ -21,6 +21,12 @@ from ude_offboard import __version__
 from ude_offboard.config import DEFAULT_PRESET
 from ude_offboard.control import Cascade, Command, Measurement, Mission, Reference
 from ude_offboard.control.envelope import check_mission
+from ude_offboard.control.identification import (
+    DoubletParams,
+    IdentificationPlan,
+    probed,
+    schedule_span_s,
+)
 from ude_offboard.control.missions import CsvTrajectory, Hover, Lissajous
 from ude_offboard.control.params import CONTROLLERS, ControllerParams, params_to_dict
 from ude_offboard.control.sequence import FlightPlan
@@ -36,6 +42,7 @@ class MissionKind(StrEnum):
     LISSAJOUS = "lissajous"  # the paper's Cases II/III curve
     TOSS = "toss"  # the five-stage recovery of Case I
     TRAJECTORY = "trajectory"  # a CSV file
+    IDENTIFY = "identify"  # hover with attitude doublets (`ude-offboard identify`)
 
 
 MISSIONS = tuple(m.value for m in MissionKind)
@@ -82,6 +89,9 @@ class FlightSpec:
     center_ne_m: tuple[float, float] | None = None  # hover / Lissajous centre (None: 0, 0)
     vehicle_sysid: int = 1  # the vehicle's MAVLink system id; 0: the first autopilot heard
     max_error_m: float = field(default=VerdictRules.__dataclass_fields__["max_error_m"].default)
+    set_params: bool = False  # set the profile's setpoint parameters (ArduPilot) if wrong
+    arming_delay_s: float | None = None  # motors idle after arming; None: the profile's
+    identify_amplitude_deg: float = 5.0  # --mission identify: roll/pitch doublets (yaw 2x)
 
     def __post_init__(self) -> None:
         if self.output not in OUTPUTS:
@@ -115,7 +125,8 @@ class FlightSpec:
         for key, value in (("duration", self.duration_s), ("setup-timeout", self.setup_timeout_s),
                            ("rate", self.rate_hz), ("stale", self.stale_s),
                            ("min-rate-hz", self.min_rate_hz), ("max-rtt", self.max_rtt_s),
-                           ("max-error-m", self.max_error_m)):
+                           ("max-error-m", self.max_error_m),
+                           ("amplitude-deg", self.identify_amplitude_deg)):
             if not (isinstance(value, (int, float)) and value > 0 and math.isfinite(value)):
                 raise ConfigError(key, "a number > 0", value)
 
@@ -162,6 +173,18 @@ def build_mission(spec: FlightSpec, params: ControllerParams, csv_text: str | No
         mission: Mission = Hover((north, east, -(spec.altitude_m or 1.0)))
         plan = FlightPlan(mission, ramp_s=0.0)
         span_s = 1.0
+    elif spec.mission == MissionKind.IDENTIFY:
+        if spec.output != Output.ATTITUDE:
+            raise ConfigError("output", "'attitude' for --mission identify (it identifies the "
+                              "flight stack's attitude loop)", spec.output)
+        a = spec.identify_amplitude_deg
+        probe = DoubletParams(amplitude_deg=a, yaw_amplitude_deg=2.0 * a,
+                              max_tilt_deg=max(20.0, 3.0 * a))
+        mission = Hover((north, east, -(spec.altitude_m or 1.0)))
+        plan = IdentificationPlan(mission, probe)
+        span_s = schedule_span_s(probe)
+        check_mission(mission, 1.0, v, fence, source=str(spec.mission))
+        return plan, plan.mission_start_s + span_s
     elif spec.mission == MissionKind.LISSAJOUS:
         mission = Lissajous(center_ne_m=(north, east), altitude_m=spec.altitude_m or 1.0)
         plan = FlightPlan(mission)
@@ -185,6 +208,11 @@ def start_mission(spec: FlightSpec, mission: Mission, meas: Measurement, airborn
         mission.origin_ned_m = (n, e, 0.0 if airborne else d)
 
 
+def mission_abort(mission: Mission) -> str | None:
+    """Why the mission asks to stop and land now (the identification's tilt bound), or None."""
+    return mission.abort_reason if isinstance(mission, IdentificationPlan) else None
+
+
 def mission_origin(mission: Mission) -> tuple[float, float, float]:
     """Where the mission's (0, 0, 0) is (the geofence is centred on it)."""
     return mission.origin_ned_m if isinstance(mission, FlightPlan) else (0.0, 0.0, 0.0)
@@ -194,6 +222,8 @@ def control_step(mission: Mission, cascade: Cascade, t_m: float, dt_s: float,
                  meas: Measurement) -> tuple[Reference, Command]:
     """One controlled step: the mission's reference at mission time t_m, then the cascade."""
     ref = mission.reference(t_m, meas)
+    if isinstance(mission, IdentificationPlan):
+        return ref, probed(cascade.update(dt_s, meas, ref), mission.attitude_probe(t_m))
     if mission.motors_enabled:
         return ref, cascade.update(dt_s, meas, ref)
     # Waiting for the launch (toss stage 1): motors off, nothing integrates; the first

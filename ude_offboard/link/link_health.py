@@ -28,6 +28,12 @@ class RateMeter:
         return (len(self.times) - 1) / (self.times[-1] - self.times[0])
 
 
+def slow_messages(meters: dict[str, RateMeter], rate_hz: float, tolerance: float) -> list[str]:
+    """The messages arriving below `tolerance` x `rate_hz`, as report lines."""
+    return [f"{name} at {m.rate_hz():.0f} Hz (vehicle time), requested {rate_hz:g} Hz"
+            for name, m in meters.items() if m.rate_hz() < tolerance * rate_hz]
+
+
 class RoundTrip:
     """TIMESYNC every `period_s`: the vehicle echoes our ts1, so now - ts1 is the round trip."""
 

@@ -11,15 +11,20 @@
 | SET_ACTUATOR_CONTROL_TARGET | PX4 <= 1.13, sim_vehicle (3) | not supported |
 | setpoint loss | COM_OF_LOSS_T (1 s), failsafe | GUID_TIMEOUT (3 s): level, hold climb 0 |
 | clean stop | MAV_CMD_NAV_LAND -> AUTO.LAND | MAV_CMD_NAV_LAND -> LAND (9) |
+| fail-stop | stop streaming (its failsafe lands) | stop streaming and LAND (4) |
+| after the arm | motors spin at once | idle for ARMING_DELAY_SEC (2 s) (5) |
 
 (1) PX4 accepts OFFBOARD while disarmed and arms in it once setpoints stream.
 (2) Without the bit ArduPilot reads `thrust` as a climb rate (0.5 = hold).
 (3) PX4 >= 1.14 ignores the message entirely.
+(4) GUID_TIMEOUT only levels the vehicle and holds its altitude, armed, drifting.
+(5) The session stays in ARMING, streaming the idle setpoint, until it has passed.
 
 Wire normalization (codec.py applies it): thrust_wire = thrust_n / vehicle.thrust_max_n in 0..1,
 torque_wire = torque / vehicle.torque_max_nm per axis in -1..1 (docs/design.md §1).
 
-ArduPilot needs two parameters on the vehicle that the companion does not set: GUID_OPTIONS
+ArduPilot needs two parameters on the vehicle that the companion checks (and sets only with
+`--set-params`; link/param_check.py): GUID_OPTIONS
 with bit 3 ("SetAttitudeTarget_ThrustAsThrust", add 8) so that `thrust` is thrust, and
 ATC_ANGLE_BOOST = 0, because in thrust mode Copter otherwise divides the throttle by the cosine
 of the tilt while the paper's F (eq. 13) already is the collective thrust along -b3. Its
@@ -38,6 +43,7 @@ from enum import StrEnum
 
 from ude_offboard.errors import ConfigError
 from ude_offboard.link.connection import mavlink
+from ude_offboard.link.param_check import ANGLE_BOOST_OFF, GUID_OPTIONS_THRUST, ParamRule
 
 ARM_ORDERS = ("mode_then_arm", "arm_then_mode")
 
@@ -96,6 +102,14 @@ class VehicleProfile:
     # treats the rates (below).
     attitude_type_mask: int = 0
     thrust_range: tuple[float, float] = (0.0, 1.0)
+    # After the arm is confirmed the motors stay at idle this long whatever the setpoint
+    # says; the mission (and every integrator) starts only after it (docs/design.md §9).
+    arming_delay_s: float = 0.0
+    # Whether a fail-stop also commands LAND: where the stack's own reaction to a stopped
+    # stream is to hover armed (ArduPilot's GUID_TIMEOUT), stopping is no failsafe.
+    failstop_lands: bool = False
+    # Parameters that change what an attitude setpoint means (param_check.py).
+    attitude_param_rules: tuple[ParamRule, ...] = ()
 
     def mode_name(self, custom_mode: int) -> str:
         if self.name == "px4":
@@ -170,6 +184,12 @@ PX4 = VehicleProfile(
 )
 
 # ArduCopter 4.6 uses the body rates as feed-forward of its attitude controller: send them.
+# ARMING_DELAY_SEC is a compile-time constant of ArduCopter (config.h, 2.0 s), not a
+# parameter: it cannot be read, so the profile carries it (`fly --arming-delay-s` overrides).
+# Measured on Copter 4.6.3 SITL: with no wait the integrators wound up to the thrust limit in
+# 0.6 s of idle motors and the take-off overshot by 194 mm. After a fail-stop ArduPilot hovers
+# armed in GUIDED_NOGPS and drifts (0.9 m in 20 s), so its fail-stop lands.
+ARDUCOPTER_ARMING_DELAY_S = 2.0
 ARDUPILOT = VehicleProfile(
     name="ardupilot",
     autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -177,6 +197,9 @@ ARDUPILOT = VehicleProfile(
     offboard_mode_name="GUIDED_NOGPS",
     default_arm_order="mode_then_arm",
     supports_actuator_output=False,
+    arming_delay_s=ARDUCOPTER_ARMING_DELAY_S,
+    failstop_lands=True,
+    attitude_param_rules=(GUID_OPTIONS_THRUST, ANGLE_BOOST_OFF),
 )
 
 PROFILES = {p.name: p for p in (PX4, ARDUPILOT)}

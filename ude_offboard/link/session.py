@@ -7,29 +7,15 @@ tests drive it with scripted vehicle messages and fake time.
     WAIT_VEHICLE -> CONFIGURE -> PRESTREAM -> REQUEST_MODE <-> ARMING -> ACTIVE
                                                      any -> FAILSTOP | STOPPING -> STOPPED
 
-Rules it enforces (docs/px4-compat.md; the clients' conventions):
-- a companion HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID) every second;
-- the vehicle is the first HEARTBEAT from component 1 of an autopilot (or `target_system`);
-- CONFIGURE asks for the profile's telemetry at `rate_hz` with SET_MESSAGE_INTERVAL, one
-  request at a time (their ACKs are indistinguishable), each resolved by its ACK or by the
-  message arriving at >= `rate_tolerance` of the rate; it ends once usable telemetry flows;
-- setpoints stream for >= `prestream_s` (in both wall and vehicle time) before the mode request;
-- the mode and arming requests are confirmed from the vehicle's HEARTBEAT (custom_mode,
-  base_mode SAFETY_ARMED), never from the ACK alone; an unanswered command is resent every
-  `retry_s`, up to `max_attempts` sends, and an ACCEPTED one not confirmed within
-  `confirm_timeout_s` counts as unanswered;
-- only the latest telemetry tick is answered, once, and only while it is fresh: there is no
-  keep-alive that repeats an old setpoint;
-- fail-stop: streaming stops for good (so the vehicle's own offboard-loss failsafe acts) when
-  no new telemetry tick (the vehicle's time advancing) arrived for `stale_s`, the new ticks
-  over the last `rate_window_s` fall below `min_rate_hz`, a TIMESYNC round trip exceeds
-  `max_rtt_s`, the controller's command is invalid, the vehicle's HEARTBEAT is lost, or a
-  request is refused;
-- in ACTIVE, a HEARTBEAT out of the offboard mode is a mode drop, and a disarmed one a disarm:
-  both are reported and fail-stop (the pilot or the failsafe owns the vehicle now);
-- stop(): streaming stops at once; with stop_action "land" and the vehicle armed, NAV_LAND is
-  sent (and resent) until acknowledged or the HEARTBEAT leaves offboard; "none" leaves the
-  vehicle to its offboard-loss failsafe.
+Its rules, state by state, are in docs/design.md §9 (and the stacks' differences in
+profiles.py): one HEARTBEAT a second; telemetry asked at `rate_hz` in CONFIGURE, with the
+profile's setpoint parameters checked (param_check.py); a >= 1 s stream before the mode
+request; mode and arm confirmed by HEARTBEAT only, commands resent and bounded
+(commands.py); the profile's arming delay waited out before ACTIVE; only the latest fresh
+tick answered, once; fail-stop on stale or slow telemetry, a long round trip, an invalid
+command, a lost HEARTBEAT, a refused request, a mode drop or a disarm (and a LAND where the
+stack only hovers when the stream stops); stop() lands and waits, bounded, for touchdown and
+disarm.
 """
 
 from __future__ import annotations
@@ -51,7 +37,9 @@ from ude_offboard.link.codec import (
 )
 from ude_offboard.link.commands import AckOutcome, CommandKind, CommandQueue, PendingCommand
 from ude_offboard.link.connection import mavlink
-from ude_offboard.link.link_health import RateMeter, RoundTrip
+from ude_offboard.link.landing import LandingWatch
+from ude_offboard.link.link_health import RateMeter, RoundTrip, slow_messages
+from ude_offboard.link.param_check import ParamCheck
 from ude_offboard.link.profiles import Output, VehicleProfile
 from ude_offboard.link.session_config import (
     EV_ARMED,
@@ -124,15 +112,17 @@ class OffboardSession:
         self.new_ticks = 0
         self.ignored_messages = 0                 # from systems other than the vehicle
         self.vehicle_version: tuple[int, int, int] | None = None  # AUTOPILOT_VERSION
-        self._landing_since: float | None = None  # when the vehicle began to land on our stop
-        self.touchdown_seen = False               # EXTENDED_SYS_STATE ON_GROUND after our stop
-        self.disarm_seen = False                  # the HEARTBEAT disarmed after our stop
-        self.landing_unconfirmed: str | None = None  # why the landing was not confirmed
+        self.landing = LandingWatch(config.land_timeout_s)  # after our stop (landing.py)
         self._answered_seq = -1
         self._prestream_start: tuple[float, float] | None = None  # (now_s, vehicle t_s)
         self._last_setpoint_s = -math.inf
         self._confirmed: set[str] = set()     # "mode" / "arm" reached before ACTIVE
         self._armed_by_us = False
+        self.param_check: ParamCheck | None = None
+        self._armed_at_t: float | None = None  # vehicle time of our confirmed arm
+        self._delay_reported = False
+        self.arming_delay_s = (profile.arming_delay_s if config.arming_delay_s is None
+                               else config.arming_delay_s)
 
     # ---- public surface ----------------------------------------------------------------
     @property
@@ -171,6 +161,10 @@ class OffboardSession:
             return None
         if kind == "AUTOPILOT_VERSION":
             self._on_version(msg, now_s)
+            return None
+        if kind == "PARAM_VALUE":
+            if self.param_check is not None:
+                self.param_check.on_value(msg)
             return None
         if kind == "EXTENDED_SYS_STATE":
             if msg.landed_state in _LANDED_STATES:
@@ -251,12 +245,17 @@ class OffboardSession:
             text = f"no vehicle HEARTBEAT for {now_s - self._last_hb_rx:.1f} s"
             self._event(now_s, EV_VEHICLE, text)
             if st is SessionState.STOPPING:
-                self._unconfirmed(now_s, text)
+                self._finish_stop(now_s, self.landing.fail(text))
             else:
                 self._failstop(now_s, text)
             return out
-        if st is SessionState.STOPPING and self._landing_since is not None:
-            self._watch_landing(now_s)
+        if st is SessionState.STOPPING and self.landing.started:
+            events, end = self.landing.update(now_s, self.vehicle_landed_state,
+                                              self.vehicle_armed)
+            for text in events:
+                self._event(now_s, EV_STOP, text)
+            if end is not None:
+                self._finish_stop(now_s, end)
             return out
         if st in STREAMING_STATES:
             last = self._last_usable_rx
@@ -285,6 +284,9 @@ class OffboardSession:
                            f"(latest flags: {self._latest_flags()})")
             return out
         self._service_commands(now_s, out)
+        if st is SessionState.CONFIGURE and self.param_check is not None:
+            assert self.vehicle_id is not None
+            out += self.param_check.messages(now_s, self.vehicle_id)
         self._advance(now_s)
         self._service_commands(now_s, out)  # a request the advance just queued goes out now
         return out
@@ -348,6 +350,15 @@ class OffboardSession:
         self.failure = why
         self.commands.clear()
         self._event(now_s, EV_FAILSTOP, why)
+        # Only while the vehicle is still in our mode: after a mode drop the pilot (or the
+        # stack's failsafe) owns it.
+        if self.profile.failstop_lands and self.vehicle_armed and self.vehicle_in_offboard \
+                and self.state is not SessionState.STOPPING:
+            self._event(now_s, EV_STOP, f"{self.profile.name} hovers armed when the stream "
+                        "stops: landing")
+            self._set_state(now_s, SessionState.STOPPING)
+            self.commands.push(self.profile.land_command(), CommandKind.LAND)
+            return
         self._set_state(now_s, SessionState.FAILSTOP)
 
     def _latest_flags(self) -> str:
@@ -381,6 +392,9 @@ class OffboardSession:
             self._event(now_s, EV_MODE, f"{self.vehicle_mode or '?'} -> {mode}")
         if armed != self.vehicle_armed:
             self._event(now_s, EV_ARMED, "armed" if armed else "disarmed")
+            if armed and self._armed_by_us and self._latest is not None and \
+                    self._armed_at_t is None:
+                self._armed_at_t = self._latest.t_s
         self.vehicle_armed, self.vehicle_in_offboard, self.vehicle_mode = armed, in_off, mode
         st = self.state
         if st is SessionState.WAIT_VEHICLE:
@@ -399,7 +413,7 @@ class OffboardSession:
                 self._failstop(now_s, f"mode drop: {mode}")
             elif "arm" in self._confirmed and not armed:
                 self._failstop(now_s, "vehicle disarmed before ACTIVE")
-        elif st is SessionState.STOPPING and not in_off and self._landing_since is None:
+        elif st is SessionState.STOPPING and not in_off and not self.landing.started:
             self._landing(now_s, f"vehicle in {mode}")
         self._advance(now_s)
 
@@ -422,6 +436,10 @@ class OffboardSession:
                 spec = self.profile.message_interval_command(name, self.config.rate_hz)
                 self.commands.push(spec, CommandKind.INTERVAL, message=name)
                 self._meters[name] = RateMeter()
+        rules = self.profile.attitude_param_rules
+        if rules and self.config.output == Output.ATTITUDE:
+            self.param_check = ParamCheck(rules, self.config.set_params, self.config.retry_s,
+                                          self.config.max_attempts)
 
     def _on_version(self, msg: Any, now_s: float) -> None:
         v = int(msg.flight_sw_version)
@@ -444,6 +462,9 @@ class OffboardSession:
         if ack.new_result:
             self._event(now_s, EV_COMMAND, f"{p.spec.name}: {ack.result_name} "
                         f"(attempt {p.attempts})")
+        if (p.kind == CommandKind.ARM and ack.outcome is AckOutcome.WAITING
+                and self._armed_at_t is None and self._latest is not None):
+            self._armed_at_t = self._latest.t_s  # the stack's arming delay counts from here
         if ack.outcome is AckOutcome.DONE:
             self._resolve(now_s)
         elif ack.outcome is AckOutcome.FAILED:
@@ -465,7 +486,7 @@ class OffboardSession:
     def _resolve(self, now_s: float) -> None:
         """The pending command is done; the next queued one goes out on the next service."""
         p = self.commands.finish()
-        if p is not None and p.kind == CommandKind.LAND and self._landing_since is None:
+        if p is not None and p.kind == CommandKind.LAND and not self.landing.started:
             self._landing(now_s, "land accepted")
 
     def _fail_command(self, now_s: float, p: PendingCommand, why: str) -> None:
@@ -473,39 +494,16 @@ class OffboardSession:
         if p.kind in (CommandKind.INTERVAL, CommandKind.REQUEST):
             return  # not fatal: the rate check reports what arrives; a version is optional
         if p.kind == CommandKind.LAND:
-            if self._landing_since is None:
-                self._unconfirmed(now_s, f"land {why}")
+            if not self.landing.started:
+                self._finish_stop(now_s, self.landing.fail(f"land {why}"))
             return
         self._failstop(now_s, f"{p.spec.name} {why}")
 
     def _landing(self, now_s: float, why: str) -> None:
         """The vehicle is landing on our stop: wait (bounded) for touchdown and disarm."""
         self.commands.clear()
-        self._landing_since = now_s
+        self.landing.start(now_s)
         self._event(now_s, EV_STOP, f"{why}: waiting for touchdown and disarm")
-
-    def _watch_landing(self, now_s: float) -> None:
-        if not self.touchdown_seen and self.vehicle_landed_state == \
-                mavlink.MAV_LANDED_STATE_ON_GROUND:
-            self.touchdown_seen = True
-            self._event(now_s, EV_STOP, "touchdown (EXTENDED_SYS_STATE on the ground)")
-        if not self.vehicle_armed:
-            self.disarm_seen = True
-            if not self.touchdown_seen:
-                # No EXTENDED_SYS_STATE (ArduPilot does not send it): the disarm after a land
-                # is the touchdown's only sign.
-                self.touchdown_seen = self.vehicle_landed_state == 0
-            self._finish_stop(now_s, "disarmed" + ("" if self.touchdown_seen else
-                                                   " without a touchdown report"))
-            if not self.touchdown_seen:
-                self.landing_unconfirmed = "disarmed without a touchdown report"
-        elif now_s - (self._landing_since or now_s) > self.config.land_timeout_s:
-            self._unconfirmed(now_s, f"no touchdown and disarm within "
-                                     f"{self.config.land_timeout_s:g} s")
-
-    def _unconfirmed(self, now_s: float, why: str) -> None:
-        self.landing_unconfirmed = why
-        self._finish_stop(now_s, f"landing not confirmed: {why}")
 
     def _finish_stop(self, now_s: float, why: str) -> None:
         if self.state is SessionState.STOPPING:
@@ -525,7 +523,7 @@ class OffboardSession:
                         meter.rate_hz() >= cfg.rate_tolerance * cfg.rate_hz:
                     self._event(now_s, EV_COMMAND, f"{p.spec.name}: arriving at rate")
                     self._resolve(now_s)
-            if self.commands.busy:
+            if self.commands.busy or not self._params_ready(now_s):
                 return
             last = self._last_usable_rx
             if last is None or now_s - last > cfg.stale_s:
@@ -537,7 +535,9 @@ class OffboardSession:
             if start is None or latest is None or now_s - self._last_setpoint_s > _STREAM_GAP_S:
                 return
             if now_s - start[0] >= cfg.prestream_s and latest.t_s - start[1] >= cfg.prestream_s:
-                self._report_rates(now_s)
+                for text in slow_messages(self._meters, cfg.rate_hz, cfg.rate_tolerance):
+                    self._event(now_s, EV_TELEMETRY, text)  # after >= 1 s of samples
+                self._meters.clear()
                 self._next_step(now_s)
         elif st is SessionState.REQUEST_MODE:
             if self.vehicle_in_offboard:
@@ -547,16 +547,6 @@ class OffboardSession:
             if self.vehicle_armed:
                 self._command_done(now_s, CommandKind.ARM)
                 self._next_step(now_s)
-
-    def _report_rates(self, now_s: float) -> None:
-        """After the pre-stream (>= 1 s of samples): report messages below the requested rate."""
-        cfg = self.config
-        for name, meter in self._meters.items():
-            rate = meter.rate_hz()
-            if rate < cfg.rate_tolerance * cfg.rate_hz:
-                self._event(now_s, EV_TELEMETRY, f"{name} at {rate:.0f} Hz (vehicle time), "
-                            f"requested {cfg.rate_hz:g} Hz")
-        self._meters.clear()
 
     def _command_done(self, now_s: float, kind: CommandKind) -> None:
         p = self.commands.finish(kind)
@@ -579,4 +569,32 @@ class OffboardSession:
                     self._armed_by_us = True
                 return
             self._confirmed.add(step)
+        if self._in_arming_delay(now_s):
+            return
         self._set_state(now_s, SessionState.ACTIVE)
+
+    def _params_ready(self, now_s: float) -> bool:
+        pc = self.param_check
+        if pc is None or not pc.done or pc.failure is not None:
+            if pc is not None and pc.failure is not None:
+                self._failstop(now_s, f"refused before arming: {pc.failure}")
+            return pc is None
+        checked = ", ".join(f"{n} = {v:g}" for n, v in sorted(pc.values.items()))
+        changed = f" (set: {'; '.join(pc.changed)})" if pc.changed else ""
+        self._event(now_s, EV_VEHICLE, f"setpoint parameters: {checked}{changed}")
+        self.param_check = None
+        return True
+
+    def _in_arming_delay(self, now_s: float) -> bool:
+        """Our arm is confirmed but the motors still idle: keep streaming the idle setpoint."""
+        t0, latest = self._armed_at_t, self._latest
+        if t0 is None or self.arming_delay_s <= 0 or latest is None:
+            return False
+        if latest.t_s - t0 < self.arming_delay_s:
+            if not self._delay_reported:
+                self._delay_reported = True
+                self._event(now_s, EV_STATE, f"arming delay: motors idle for "
+                            f"{self.arming_delay_s:g} s, the mission starts after it")
+            return True
+        self._armed_at_t = None
+        return False

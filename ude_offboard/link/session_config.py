@@ -91,6 +91,8 @@ class SessionConfig:
     position_max_age_s: float = 0.1     # LOCAL_POSITION_NED older than the attitude -> unusable
     stop_action: str = "land"           # "land" | "none"
     land_timeout_s: float = 30.0        # after LAND, touchdown and disarm within this
+    set_params: bool = False            # set the profile's wrong setpoint parameters
+    arming_delay_s: float | None = None  # motors idle after the arm; None: the profile's
     target_system: int = 0              # 0: the first autopilot that sends a HEARTBEAT
     source_system: int = DEFAULT_SOURCE_SYSTEM         # ours (must match the Link's)
     source_component: int = COMPANION_COMPONENT_ID
@@ -112,6 +114,9 @@ class SessionConfig:
                     "land_timeout_s"):
             v = getattr(self, key)
             _check(key, v, _num(v) and v > 0, "a number > 0")
+        _check("arming_delay_s", self.arming_delay_s, self.arming_delay_s is None or (
+            _num(self.arming_delay_s) and 0 <= self.arming_delay_s <= 30),
+            "a number of seconds in 0..30")
         _check("rate_tolerance", self.rate_tolerance, _num(self.rate_tolerance) and
                0 < self.rate_tolerance <= 1, "a number in (0, 1]")
         _check("max_attempts", self.max_attempts, isinstance(self.max_attempts, int) and

@@ -1,14 +1,16 @@
 """MCAP flight logs (docs/design.md §6): writer, truncation-tolerant reader, tlog import/export.
 
 The log stores what the controller of the paper (UDE position loop eqs 5-12, attitude loop eqs
-15-31) saw and sent: every MAVLink frame both ways, the controller state per step and the
-actual and reference pose for Foxglove.
+15-31) saw and sent: every MAVLink frame both ways, the controller state per step, and for
+Foxglove the actual and reference poses and frames, the planned path and the events.
 """
 
 from ude_offboard.log.reader import ChannelInfo, FlightLogContents, LogMessage, read_log
 from ude_offboard.log.tlog import export_tlog, import_tlog
 from ude_offboard.log.topics import (
     EVENTS_TOPIC,
+    LOG_TOPIC,
+    PATH_TOPIC,
     POSE_TOPIC,
     RAW_TOPIC,
     STATE_TOPIC,
@@ -19,6 +21,8 @@ from ude_offboard.log.writer import FlightLogWriter
 
 __all__ = [
     "EVENTS_TOPIC",
+    "LOG_TOPIC",
+    "PATH_TOPIC",
     "POSE_TOPIC",
     "RAW_TOPIC",
     "STATE_TOPIC",

@@ -1,17 +1,19 @@
 """read_log: the contents of a flight's MCAP log, also when the file is truncated.
 
-The file is read front to back with mcap's non-seeking StreamReader (the summary section is
-not needed), through a wrapper that turns a short read into the end of the stream, so a record
-cut anywhere (header, metadata, a chunk, the summary, the closing magic) is dropped whole and
-never decoded half. Chunks are broken up here with their CRC checked, so a damaged chunk is
-skipped and reading goes on. Every message of every intact chunk is recovered; the result says
-whether the file was complete, how many messages were recovered and where reading stopped.
-A file that does not start with the MCAP magic raises LogError.
+The file is read front to back (record_scan.py; the summary section is not needed), so a
+record cut anywhere (header, metadata, a chunk, the summary, the closing magic) is dropped
+whole and never decoded half. Chunks are broken up with their CRC checked, so a damaged chunk
+is skipped and reading goes on. Every message of every intact chunk is recovered; the result
+says whether the file was complete, how many messages were recovered and where reading
+stopped. A file that does not start with the MCAP magic raises LogError. ``topics=`` keeps
+only the messages of some topics (the report reads two of a log's ~30).
 
 Decoded JSON values (``LogMessage.value``) are parsed on first access, with the non-finite
-floats of the log's JSON encoding restored (schemas.py). Raw MAVLink topics give the exact
-frame bytes (``LogMessage.data``); ``FlightLogContents.mavlink()`` decodes them with pymavlink,
-which is what a replay should feed to the link codec.
+floats of the log's JSON encoding restored (schemas.py); ``LogMessage.fields(keys)`` decodes
+only some top-level keys (``state_records(fields=...)``: what the report and plots need of
+the ~100 numbers of a state record). Raw MAVLink topics give the exact frame bytes
+(``LogMessage.data``); ``FlightLogContents.mavlink()`` decodes them with pymavlink, which is
+what a replay should feed to the link codec.
 """
 
 from __future__ import annotations
@@ -20,17 +22,15 @@ import heapq
 import importlib
 import json
 import os
-import struct
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import IO, Any
 
-from mcap.exceptions import EndOfFile, InvalidMagic, McapError
-from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema, Statistics
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Header, Metadata, Schema, Statistics
 
 from ude_offboard.errors import LogError
-from ude_offboard.log.schemas import decode_json
+from ude_offboard.log.record_scan import MAGIC, Scanner, scan_records
+from ude_offboard.log.schemas import decode_json, decode_json_fields
 from ude_offboard.log.topics import (
     EVENTS_TOPIC,
     RAW_TOPIC,
@@ -39,8 +39,6 @@ from ude_offboard.log.topics import (
     Direction,
     decoded_topic,
 )
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 class LogMessage:
@@ -76,6 +74,18 @@ class LogMessage:
                     f"{self.topic} at {self.log_time_ns} ns: expected JSON, found {e}"
                 ) from e
         return self._value
+
+    def fields(self, keys: Sequence[str]) -> dict[str, Any]:
+        """The top-level ``keys`` of a JSON message (those it has), without decoding the
+        rest when the message allows it (schemas.decode_json_fields)."""
+        if self._value is not None:
+            return {k: self._value[k] for k in keys if k in self._value}
+        try:
+            return decode_json_fields(self.data, keys)
+        except (ValueError, UnicodeDecodeError) as e:
+            raise LogError(
+                f"{self.topic} at {self.log_time_ns} ns: expected JSON, found {e}"
+            ) from e
 
     @property
     def direction(self) -> str | None:
@@ -176,8 +186,11 @@ class FlightLogContents:
     def state(self) -> list[LogMessage]:
         return self.messages(STATE_TOPIC)
 
-    def state_records(self) -> list[dict[str, Any]]:
-        """The decoded `/ude/state` records (one per control step), in log order."""
+    def state_records(self, fields: Sequence[str] | None = None) -> list[dict[str, Any]]:
+        """The decoded `/ude/state` records (one per control step), in log order; with
+        ``fields``, only those keys of each (much faster: the report and plots use it)."""
+        if fields is not None:
+            return [m.fields(fields) for m in self.messages(STATE_TOPIC)]
         return [m.value for m in self.messages(STATE_TOPIC) if m.value is not None]
 
     def events(self) -> list[dict[str, Any]]:
@@ -210,28 +223,19 @@ class FlightLogContents:
         )
 
 
-class _StrictReader:
-    """File wrapper: a read that cannot return every byte asked for returns nothing (EOF)."""
-
-    def __init__(self, f: IO[bytes]) -> None:
-        self._f = f
-        self.pos = 0
-
-    def read(self, n: int = -1) -> bytes:
-        data = self._f.read(n)
-        if n is not None and n >= 0 and len(data) < n:
-            return b""
-        self.pos += len(data)
-        return data
-
-
-def read_log(path: str | os.PathLike[str]) -> FlightLogContents:
+def read_log(path: str | os.PathLike[str], topics: Iterable[str] | None = None
+             ) -> FlightLogContents:
     """Read a flight log; recovers every complete chunk of a truncated file.
+
+    ``topics``: keep only the messages of these topics (the others are framed and counted,
+    never decoded): what the report and the plots read of a log. Channels, metadata and the
+    counts are those of the whole file either way.
 
     Raises LogError if the file cannot be opened or is not MCAP (including a file cut inside
     the 8-byte magic); never raises for a file truncated or damaged after the magic.
     """
     p = os.fspath(path)
+    wanted = None if topics is None else frozenset(topics)
     try:
         f = open(p, "rb")
     except OSError as e:
@@ -239,57 +243,46 @@ def read_log(path: str | os.PathLike[str]) -> FlightLogContents:
     with f:
         try:
             size = os.fstat(f.fileno()).st_size
-            head = f.read(len(MCAP_MAGIC))
-            f.seek(0)
+            head = f.read(len(MAGIC))
         except OSError as e:
             raise LogError(f"cannot read log {p}: {e}", path=str(p)) from e
-        if head != MCAP_MAGIC:
-            if head and MCAP_MAGIC.startswith(head):
+        if head != MAGIC:
+            if head and MAGIC.startswith(head):
                 raise LogError(
                     f"{p}: expected an MCAP file, found only {len(head)} bytes of its magic "
                     "(file cut before any record)"
                 )
-            raise LogError(f"{p}: expected an MCAP file (magic {MCAP_MAGIC!r}), found "
+            raise LogError(f"{p}: expected an MCAP file (magic {MAGIC!r}), found "
                            f"{head[:8]!r}", path=str(p))
         contents = FlightLogContents(path=p, bytes_total=size)
-        _read_records(f, contents)
+        try:
+            _read_records(f, contents, wanted)
+        except OSError as e:
+            raise LogError(f"cannot read log {p}: {e}", path=str(p)) from e
     return contents
 
 
-def _read_records(f: IO[bytes], out: FlightLogContents) -> None:
-    strict = _StrictReader(f)
-    reader = StreamReader(
-        strict,  # type: ignore[arg-type]
-        emit_chunks=True,
-        record_size_limit=max(out.bytes_total, 1),
-    )
-    channels: dict[int, Channel] = {}
+def _read_records(f: IO[bytes], out: FlightLogContents, wanted: frozenset[str] | None
+                  ) -> None:
+    channels: dict[int, tuple[str, bool, list[LogMessage]]] = {}  # id -> topic, json, list
     schemas: dict[int, Schema] = {}
-    footer_seen = False
 
-    def take(record: object) -> None:
-        nonlocal footer_seen
-        if isinstance(record, Message):
-            channel = channels.get(record.channel_id)
-            if channel is None:
-                return  # a message before its channel: not written by this project
-            topic_list = out.by_topic.get(channel.topic)
-            if topic_list is None:
-                topic_list = out.by_topic[channel.topic] = []
-            topic_list.append(
-                LogMessage(
-                    channel.topic,
-                    record.log_time,
-                    record.publish_time,
-                    record.sequence,
-                    record.data,
-                    channel.message_encoding == "json",
-                )
-            )
-            out.recovered_messages += 1
-        elif isinstance(record, Channel):
+    def keep(channel: Channel) -> bool:
+        return wanted is None or channel.topic in wanted
+
+    def on_message(channel_id: int, seq: int, log_time: int, publish_time: int,
+                   data: bytes) -> None:
+        topic, is_json, messages = channels[channel_id]
+        messages.append(LogMessage(topic, log_time, publish_time, seq, data, is_json))
+
+    def on_record(record: object) -> None:
+        if isinstance(record, Channel):
             if record.id not in channels:
-                channels[record.id] = record
+                messages: list[LogMessage] = []
+                if keep(record):
+                    messages = out.by_topic.setdefault(record.topic, [])
+                channels[record.id] = (record.topic, record.message_encoding == "json",
+                                       messages)
                 _add_channel_info(out, record, schemas.get(record.schema_id))
         elif isinstance(record, Schema):
             schemas.setdefault(record.id, record)
@@ -299,36 +292,18 @@ def _read_records(f: IO[bytes], out: FlightLogContents) -> None:
             out.expected_messages = record.message_count
         elif isinstance(record, Header):
             out.profile, out.library = record.profile, record.library
-        elif isinstance(record, Footer):
-            footer_seen = True
 
-    try:
-        for record in reader.records:
-            if isinstance(record, Chunk):
-                try:
-                    inner = breakup_chunk(record, validate_crc=True)
-                except Exception as e:  # CRC, zstd/lz4 or framing error inside one chunk
-                    out.damaged_chunks += 1
-                    _note(out, f"damaged chunk skipped ({type(e).__name__}: {e})")
-                    continue
-                for item in inner:
-                    take(item)
-            else:
-                take(record)
-            out.bytes_recovered = strict.pos
-    except EndOfFile:
-        _note(
-            out,
-            "file ends inside the closing magic"
-            if footer_seen
-            else f"file ends before the footer (at byte {out.bytes_total})",
-        )
-    except InvalidMagic:
-        _note(out, "bad closing magic")
-    except (McapError, struct.error, UnicodeDecodeError) as e:
-        _note(out, f"damaged record: {e}")
-    except Exception as e:  # anything else a damaged file can raise: stop and report
-        _note(out, f"damaged record: {type(e).__name__}: {e}")
+    def damaged(why: str) -> None:
+        out.damaged_chunks += 1
+        _note(out, f"damaged chunk skipped ({why})")
+
+    scanner = Scanner(keep, on_message, on_record)
+    read, footer_seen, error = scan_records(f, out.bytes_total, scanner, damaged)
+    out.bytes_recovered = read
+    out.recovered_messages = scanner.other_messages + sum(
+        len(messages) for messages in out.by_topic.values())
+    if error is not None:
+        _note(out, error)
     out.truncated = not footer_seen or out.damaged_chunks > 0 or out.error is not None
     if out.truncated and out.error is None:
         out.error = "no footer"

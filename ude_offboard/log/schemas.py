@@ -30,9 +30,10 @@ gives no Foxglove-usable type, such as None or a list of lists, are left undecla
 
 from __future__ import annotations
 
+import functools
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 NONFINITE_KEY = "nonfinite"
@@ -238,6 +239,69 @@ def decode_json(data: bytes) -> Any:
     if isinstance(obj, dict) and NONFINITE_KEY in obj:
         restore_nonfinite(obj)
     return obj
+
+
+_SCAN_VALUE = json.JSONDecoder().scan_once  # json's C scanner: (text, index) -> (value, end)
+
+
+def decode_json_fields(data: bytes, keys: Sequence[str]) -> dict[str, Any]:
+    """The top-level ``keys`` of a JSON object written by ``encode_json`` (those it has),
+    decoding nothing else where that is exact, else the whole object.
+
+    A state record holds ~100 numbers and the report needs ~20: JSON parsing is most of the
+    cost of reading a log. The shortcut takes the value after the first ``"key":`` in the
+    text before the first nested object (the first ``{`` after the object's own): that is
+    exactly the top-level member, since a ``"`` that begins ``"key":`` cannot be inside a
+    string (the quote after ``key`` would end it, and only a key is followed by ``:``) unless
+    it is an escaped one (checked). A key found only in the top-level ``nonfinite`` map (its
+    non-finite value was moved there) is put back as ``decode_json`` does. Anything else (a
+    key after a nested object or absent, whitespace after a colon from another writer, a
+    moved value nested in a wanted key) sends the record through ``decode_json`` whole.
+    """
+    text = data.decode()
+    if text.startswith("{"):
+        try:
+            found = _top_level_fields(text, keys)
+        except StopIteration:  # not a JSON value where one was expected
+            found = None
+        if found is not None:
+            return found
+    obj = decode_json(data)
+    return {k: obj[k] for k in keys if k in obj} if isinstance(obj, dict) else {}
+
+
+_NONFINITE_MARKER = f'"{NONFINITE_KEY}":'
+
+
+@functools.lru_cache(maxsize=64)
+def _key_patterns(keys: tuple[str, ...]) -> tuple[tuple[str, str, int], ...]:
+    return tuple((key, f'"{key}":', len(key) + 3) for key in keys)
+
+
+def _top_level_fields(text: str, keys: Sequence[str]) -> dict[str, Any] | None:
+    nested = text.find("{", 1)
+    if nested < 0:
+        nested = len(text)
+    nonfinite: dict[str, Any] | None = None
+    at = text.rfind(_NONFINITE_MARKER)
+    if at >= 0:
+        value, end = _SCAN_VALUE(text, at + len(_NONFINITE_MARKER))
+        if end != len(text) - 1 or not isinstance(value, dict):
+            return None  # not the top-level map, the last member encode_json writes
+        nonfinite = value
+    out: dict[str, Any] = {}
+    find, scan = text.find, _SCAN_VALUE
+    for key, pattern, n in _key_patterns(tuple(keys)):
+        i = find(pattern, 0, nested)
+        if i > 0 and text[i - 1] != "\\":
+            out[key] = scan(text, i + n)[0]
+        elif nonfinite is not None and key in nonfinite:
+            out[key] = _unmarked(nonfinite[key])
+        else:
+            return None
+        if nonfinite is not None and any(p.startswith(key + ".") for p in nonfinite):
+            return None  # a nested value of the key was moved: decode the whole object
+    return out
 
 
 def _value_schema(value: Any) -> dict[str, Any] | None:

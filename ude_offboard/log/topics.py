@@ -9,8 +9,10 @@ Direction = Literal["rx", "tx"]  # received from the vehicle / sent by the compa
 RAW_TOPIC: dict[str, str] = {"rx": "/mavlink/raw/rx", "tx": "/mavlink/raw/tx"}  # exact frames
 STATE_TOPIC = "/ude/state"  # one controller record per control step
 EVENTS_TOPIC = "/ude/events"  # the session's events
+LOG_TOPIC = "/log"  # the same events as foxglove.Log, for Foxglove's Log panel
 POSE_TOPIC: dict[str, str] = {"actual": "/pose/actual", "reference": "/pose/reference"}
-TF_TOPIC = "/tf"  # ENU world -> NED
+PATH_TOPIC = "/reference/path"  # the planned path, once, when the flight starts
+TF_TOPIC = "/tf"  # world (ENU) -> ned, ned -> base_link, ned -> reference
 TOOL_METADATA = "ude_offboard"  # the metadata record naming the writer and its dialect
 
 

@@ -16,11 +16,17 @@ topic                       message encoding  content
                                               q_m and omega_m of eq 14, thrust, torque, ...);
                                               schema "ude.State" derived from the first record
 /ude/events                 ``json``          {kind, text, ...}; schema "ude.Event"
+/log                        ``json``          the same events as foxglove.Log (Log panel)
 /pose/actual, /reference    ``json``          foxglove.PoseInFrame in frame "ned"
-/tf                         ``json``          foxglove.FrameTransform world (ENU) -> ned, 1 Hz
+/reference/path             ``json``          foxglove.PosesInFrame: the planned path, once
+/tf                         ``json``          foxglove.FrameTransform: world (ENU) -> ned at
+                                              1 Hz; ned -> base_link with every actual pose,
+                                              ned -> reference with every reference pose
 =========================== ================= ===============================================
 
-Schemas and channels are registered on first use. Non-finite floats in JSON: see schemas.py.
+Schemas and channels are registered on first use, each schema once per file (two channels
+of one type, /pose/actual and /pose/reference, rx and tx HEARTBEAT, share it). Non-finite
+floats in JSON: see schemas.py.
 
 Times are integer nanoseconds. ``log_time`` is the receive or send time (UNIX, given by the
 caller). ``publish_time`` is the vehicle's time where the message has one: the caller's
@@ -62,8 +68,11 @@ from mcap.writer import CompressionType, Writer
 from ude_offboard import __version__
 from ude_offboard.errors import LogError
 from ude_offboard.log import foxglove, schemas
+from ude_offboard.log.foxglove import LogLevel
 from ude_offboard.log.topics import (
     EVENTS_TOPIC,
+    LOG_TOPIC,
+    PATH_TOPIC,
     POSE_TOPIC,
     RAW_TOPIC,
     STATE_TOPIC,
@@ -155,6 +164,7 @@ class FlightLogWriter:
         self._chunk_first_log_time: int | None = None
         self._last_tf_log_time: int | None = None
         self._channels: dict[str, int] = {}
+        self._schemas: dict[tuple[str, bytes], int] = {}  # (name, data) -> id: each once
         self._sequence: dict[int, int] = {}
         self._decoded_channel: dict[tuple[str, type], int] = {}
         self._pending: list[tuple[Direction, int, bytes, Any, int | None]] = []
@@ -308,16 +318,39 @@ class FlightLogWriter:
                 )
             self._write_json(channel, log_time_ns, state, publish_time_ns)
 
-    def write_event(self, log_time_ns: int, kind: str, text: str, **fields: Any) -> None:
-        """Log an event (mode drop, failsafe, stage change, ...) on /ude/events."""
+    def write_event(self, log_time_ns: int, kind: str, text: str,
+                    level: LogLevel = LogLevel.INFO, **fields: Any) -> None:
+        """Log an event (mode drop, failsafe, stage change, ...) on /ude/events, and as a
+        foxglove.Log of ``level`` named ``kind`` on /log."""
         with self._lock:
             self._check_open()
             channel = self._channels.get(EVENTS_TOPIC)
             if channel is None:
                 channel = self._register_json(EVENTS_TOPIC, "ude.Event", schemas.EVENT_SCHEMA)
             self._write_json(channel, log_time_ns, {"kind": kind, "text": text, **fields}, None)
+            channel = self._channels.get(LOG_TOPIC)
+            if channel is None:
+                channel = self._register_json(LOG_TOPIC, "foxglove.Log", foxglove.LOG_SCHEMA)
+            self._write_json(channel, log_time_ns,
+                             foxglove.log_message(log_time_ns, LogLevel(level), text, kind),
+                             None)
             # events are rare and precious: never leave one in the buffer
             self._flush_now()
+
+    def write_path(
+        self, log_time_ns: int, poses: Sequence[tuple[Sequence[float], Sequence[float]]]
+    ) -> None:
+        """Log the planned path, (NED position, FRD -> NED q) pairs, as one
+        foxglove.PosesInFrame (frame "ned") on /reference/path."""
+        with self._lock:
+            self._check_open()
+            channel = self._channels.get(PATH_TOPIC)
+            if channel is None:
+                channel = self._register_json(
+                    PATH_TOPIC, "foxglove.PosesInFrame", foxglove.POSES_IN_FRAME_SCHEMA
+                )
+            self._write_json(channel, log_time_ns,
+                             foxglove.poses_in_frame(log_time_ns, poses), None)
 
     def write_pose(
         self,
@@ -326,7 +359,8 @@ class FlightLogWriter:
         pos_ned_m: Sequence[float],
         q_wxyz: Sequence[float],
     ) -> None:
-        """Log a foxglove.PoseInFrame (frame "ned") on /pose/actual or /pose/reference.
+        """Log a foxglove.PoseInFrame (frame "ned") on /pose/actual or /pose/reference, and
+        the same pose as the transform ned -> base_link or ned -> reference on /tf.
 
         The first pose, and then one per ``tf_interval_s`` of log time, also writes the
         world (ENU) -> ned transform on /tf.
@@ -334,21 +368,28 @@ class FlightLogWriter:
         topic = POSE_TOPIC.get(which)
         if topic is None:
             raise LogError(f"pose: expected 'actual' or 'reference', found {which!r}")
+        child = foxglove.BODY_FRAME if which == "actual" else foxglove.REFERENCE_FRAME
         with self._lock:
             self._check_open()
+            tf_channel = self._channels.get(TF_TOPIC)
+            if tf_channel is None:
+                tf_channel = self._register_json(
+                    TF_TOPIC, "foxglove.FrameTransform", foxglove.FRAME_TRANSFORM_SCHEMA
+                )
             if (
                 self._last_tf_log_time is None
                 or abs(log_time_ns - self._last_tf_log_time) >= self._tf_interval_ns
             ):
                 self._last_tf_log_time = log_time_ns
-                tf_channel = self._channels.get(TF_TOPIC)
-                if tf_channel is None:
-                    tf_channel = self._register_json(
-                        TF_TOPIC, "foxglove.FrameTransform", foxglove.FRAME_TRANSFORM_SCHEMA
-                    )
                 self._write_json(
                     tf_channel, log_time_ns, foxglove.world_to_ned_transform(log_time_ns), None
                 )
+            self._write_json(
+                tf_channel,
+                log_time_ns,
+                foxglove.ned_to_frame_transform(log_time_ns, child, pos_ned_m, q_wxyz),
+                None,
+            )
             channel = self._channels.get(topic)
             if channel is None:
                 channel = self._register_json(
@@ -411,9 +452,11 @@ class FlightLogWriter:
         return channel
 
     def _register_json(self, topic: str, schema_name: str, schema: Mapping[str, Any]) -> int:
-        schema_id = self._mcap.register_schema(
-            schema_name, "jsonschema", schemas.schema_bytes(schema)
-        )
+        data = schemas.schema_bytes(schema)
+        schema_id = self._schemas.get((schema_name, data))
+        if schema_id is None:
+            schema_id = self._mcap.register_schema(schema_name, "jsonschema", data)
+            self._schemas[(schema_name, data)] = schema_id
         channel = self._mcap.register_channel(topic, "json", schema_id)
         self._channels[topic] = channel
         return channel

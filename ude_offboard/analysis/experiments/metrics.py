@@ -41,7 +41,8 @@ def table2_metrics(records: Sequence[Mapping[str, Any]], window_s: tuple[float, 
     """Table II's RMSEs over a window of vehicle time: position (m), Euler angles (deg)."""
     rep = build_report(records, window=window_s)
     return {
-        "window_s": list(rep.window_s),
+        "window_s": list(rep.window_vehicle_s),  # the window given, vehicle time
+        "window_mission_s": list(rep.window_s),  # the same in mission time (report.py)
         "samples": rep.samples,
         "rmse_pos_m": list(rep.rmse_pos_m),
         "rmse_att_vs_qm_deg": list(rep.rmse_att_vs_qm_deg),
@@ -108,6 +109,7 @@ def case1_metrics(records: Sequence[Mapping[str, Any]],
         undershoot_below_hold_m=max(0.0, hold_h + float(lowest_all["pos_ned_m"][2])),
         q_end_wxyz=[float(v) for v in act[-1]["q_wxyz"]],
         window_after_launch_s=list(CASE1_WINDOW_AFTER_LAUNCH_S),
+        window_mission_s=[_mission_time(records, w0), _mission_time(records, min(w1, t_end))],
         window_complete=t_end >= w1 - 1e-6,
         table2=table2_metrics(records, (w0, min(w1, t_end))),
     )

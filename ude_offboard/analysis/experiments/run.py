@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable, Mapping
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -37,8 +38,13 @@ def experiment_tag(output: str, noise: bool, seed: int) -> str:
 
 def run_experiment(case: str, out_dir: str | Path, seed: int = 0, output: str = "actuator",
                    noise: bool = False, status: Callable[[str], None] | None = None,
-                   durations: Mapping[str, float] | None = None) -> ExperimentResult:
+                   durations: Mapping[str, float] | None = None,
+                   progress: Callable[[str, str], None] | None = None) -> ExperimentResult:
     """Fly every flight of a case, write their logs to out_dir, compute the metrics.
+
+    `status` gets a line per flight before and after it; `progress` the flight's name and
+    each of its status lines while it flies (flight.runner.StatusLine: events and a periodic
+    line, with the mission time and the planned length as attributes, for a progress display).
 
     Each flight is flight.simulated.fly_simulated in lockstep (its offboard session then runs on the
     vehicle's clock). `durations` overrides the mission seconds per case (tests fly shorter
@@ -67,6 +73,7 @@ def run_experiment(case: str, out_dir: str | Path, seed: int = 0, output: str = 
                    f"{duration:g} s) -> {log}")
         t0 = time.monotonic()
         fr = fly_simulated(spec_args, sc, seed=seed, lockstep=True,
+                           status=None if progress is None else partial(progress, fd.name),
                            extra_metadata={"experiment": {"case": case, "flight": fd.name,
                                                           "noise": noise}})
         wall = time.monotonic() - t0

@@ -88,10 +88,10 @@ def format_case1(m: Mapping[str, Any], label: str) -> str:
         f"{_f(m['lowest_height_overall_m'], 3)} m, undershoot "
         f"{_f(m['undershoot_below_hold_m'] * 1000, 1)} mm",
     ]
-    w = m["window_after_launch_s"]
-    win = (f"launch detection + {w[0]:g} s to + {w[1]:g} s (the paper's "
-           f"{PAPER_CASE1_WINDOW_S[0]:g}-{PAPER_CASE1_WINDOW_S[1]:g} s with its toss at "
-           f"{PAPER_TOSS_TIME_S:g} s)")
+    w, wm = m["window_after_launch_s"], m["window_mission_s"]
+    win = (f"launch detection + {w[0]:g} s to + {w[1]:g} s, mission time {_f(wm[0], 2)}-"
+           f"{_f(wm[1], 2)} s (the paper's {PAPER_CASE1_WINDOW_S[0]:g}-"
+           f"{PAPER_CASE1_WINDOW_S[1]:g} s with its toss at {PAPER_TOSS_TIME_S:g} s)")
     if not m["window_complete"]:
         win += " [flight ended early: window cut]"
     lines.append(format_table2("case1", m["table2"], win, label))
