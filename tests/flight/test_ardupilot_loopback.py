@@ -90,17 +90,17 @@ def _frames(data: bytes) -> list[tuple[int, bytes]]:
 
 class Cut:
     """A relay vehicle <-> companion that, once `armed` and `after` more ATTITUDE_QUATERNION
-    frames have passed, drops the vehicle's telemetry (and with `total` everything, both
-    ways: the link is gone)."""
+    frames have passed, drops the vehicle's telemetry (`uplink` False) or everything the
+    companion sends (`uplink` True: setpoints and commands no longer arrive)."""
 
-    def __init__(self, companion_port: int, after: int, total: bool) -> None:
+    def __init__(self, companion_port: int, after: int, uplink: bool) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.1)
         self.port = self.sock.getsockname()[1]
         self.companion = ("127.0.0.1", companion_port)
         self.vehicle: tuple[str, int] | None = None
-        self.after, self.total = after, total
+        self.after, self.uplink = after, uplink
         self.armed = threading.Event()
         self.cut = False
         self._stop = threading.Event()
@@ -114,7 +114,7 @@ class Cut:
             except TimeoutError:
                 continue
             if addr == self.companion:
-                if self.vehicle is not None and not (self.cut and self.total):
+                if self.vehicle is not None and not (self.cut and self.uplink):
                     self.sock.sendto(data, self.vehicle)
                 continue
             self.vehicle = addr
@@ -123,7 +123,7 @@ class Cut:
                 if self.armed.is_set() and msgid == MSG_ATTITUDE_QUATERNION and not self.cut:
                     self.after -= 1
                     self.cut = self.after <= 0
-                if not (self.cut and (self.total or msgid in TELEMETRY_IDS)):
+                if not (self.cut and not self.uplink and msgid in TELEMETRY_IDS):
                     kept += frame
             if kept:
                 self.sock.sendto(kept, self.companion)
@@ -134,7 +134,9 @@ class Cut:
         self.sock.close()
 
 
-def _cut_flight(tmp_path, total: bool):
+def _cut_flight(tmp_path, uplink: bool):
+    """A hover with the link cut 5 s into the mission; with `uplink`, the vehicle's state
+    5 s (its time) after the cut, then the flight is stopped; else the flight's own end."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -142,29 +144,42 @@ def _cut_flight(tmp_path, total: bool):
                       output="attitude", config_path=CONFIG, preset="hand", profile="ardupilot",
                       log_path=str(tmp_path / "cut.mcap"), stale_s=LOCKSTEP_STALE_S)
     params = load_params(CONFIG, "hand")
-    relay = Cut(port, after=1000, total=total)  # 5 s of the mission (200 Hz)
+    relay = Cut(port, after=1000, uplink=uplink)  # 5 s of the mission (200 Hz)
     sims: list[SimVehicle] = []
+    stop = threading.Event()
+    seen: list = []
+
+    def watch() -> None:  # 5 s of vehicle time after the cut: what the vehicle does alone
+        while not relay.cut and not stop.is_set():
+            time.sleep(0.01)
+        t_end = sims[0].snapshot().t_s + 5.0
+        while sims[0].snapshot().t_s < t_end and not stop.is_set():
+            time.sleep(0.01)
+        seen.append(sims[0].snapshot())
+        stop.set()
 
     def start(_link) -> None:
         sim = SimVehicle(f"udpout:127.0.0.1:{relay.port}", scenario=scenario_path("hover"),
                          vehicle=vehicle_from_config(CONFIG), lockstep=True,
-                         lockstep_timeout_s=0.1, stack="ardupilot", params=GOOD)
+                         # With the uplink cut every tick waits this long for a setpoint
+                         # that never comes, until GUID_TIMEOUT (3 s) lets it fly itself.
+                         lockstep_timeout_s=0.01 if uplink else 0.1, stack="ardupilot",
+                         params=GOOD)
         sim.start()
         sims.append(sim)
+        if uplink:
+            threading.Thread(target=watch, daemon=True).start()
 
     def status(line: str) -> None:
         if "-> ACTIVE" in line:
             relay.armed.set()
 
     try:
-        res = fly(spec, params, on_link_open=start, session_clock="vehicle", status=status)
-        sim = sims[0]
-        if total:  # the vehicle alone, for 10 s more of its time
-            t_end = sim.snapshot().t_s + 10.0
-            while sim.snapshot().t_s < t_end:
-                time.sleep(0.05)
-        snap = sim.snapshot()
+        res = fly(spec, params, on_link_open=start, session_clock="vehicle", status=status,
+                  stop_event=stop)
+        snap = seen[0] if seen else sims[0].snapshot()
     finally:
+        stop.set()
         for sim in sims:
             sim.stop()
         relay.close()
@@ -172,7 +187,7 @@ def _cut_flight(tmp_path, total: bool):
 
 
 def test_a_failstop_lands_the_vehicle(tmp_path):
-    res, snap = _cut_flight(tmp_path, total=False)
+    res, snap = _cut_flight(tmp_path, uplink=False)
     assert relay_reason(res) and "telemetry stale" in relay_reason(res)
     assert not res.passed
     assert any("hovers armed when the stream stops: landing" in t for t in _texts(res, "stop"))
@@ -184,12 +199,12 @@ def relay_reason(res) -> str:
     return next((t for t in _texts(res, "failstop")), "")
 
 
-def test_a_lost_link_leaves_the_vehicle_hovering_armed_in_guided_nogps(tmp_path):
-    """GUID_TIMEOUT (3 s): ArduPilot levels and holds its altitude, armed; it never lands by
-    itself, which is why the profile's fail-stop commands LAND."""
-    res, snap = _cut_flight(tmp_path, total=True)
-    # The lockstep session clock is the vehicle's, frozen with the link: the flight ends on
-    # the wall-clock guard of the runner, failed.
-    assert not res.passed and "nothing received from the vehicle" in res.reason
-    assert snap.armed and snap.mode == "GUIDED_NOGPS"
+def test_a_lost_uplink_leaves_the_vehicle_hovering_armed_in_guided_nogps(tmp_path):
+    """GUID_TIMEOUT (3 s): with no setpoint arriving ArduPilot levels and holds its altitude,
+    armed; it never lands by itself (why the profile's fail-stop commands LAND). The
+    companion, still hearing the vehicle, cannot land it either: the flight fails."""
+    res, snap = _cut_flight(tmp_path, uplink=True)
+    assert snap.armed and snap.mode == "GUIDED_NOGPS", snap
     assert abs(-snap.pos_ned_m[2] - 1.0) < 0.2  # still at the hover's altitude
+    assert not res.passed
+    assert any("landing not confirmed" in t for t in _texts(res, "stop")), _texts(res, "stop")

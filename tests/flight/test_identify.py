@@ -185,7 +185,7 @@ def test_identify_recovers_the_simulated_stack_and_writes_it(tmp_path, capsys):
     try:
         code = main(["identify", "--connect", f"udpin:127.0.0.1:{port}", "--config",
                      str(config), "--preset", "tuned_attitude", "--log", str(tmp_path / "id.mcap"),
-                     "--stale-ms", "500", "--write", "--json", "--quiet"])
+                     "--vehicle-clock", "--write", "--json", "--quiet"])
     finally:
         sim.stop()
     doc = json.loads(capsys.readouterr().out)

@@ -15,7 +15,7 @@ from ude_offboard.analysis.report import FlightReport, format_report, report_fro
 from ude_offboard.cli.display import Display, FlightView
 from ude_offboard.cli.exit_codes import EXIT_FLIGHT_FAILED, EXIT_LINK, EXIT_OK
 from ude_offboard.config import key_file_from, resolve_params
-from ude_offboard.flight.runner import FlightResult, fly
+from ude_offboard.flight.runner import FlightResult, SessionClock, fly
 from ude_offboard.flight.simulated import fly_simulated
 from ude_offboard.flight.spec import FlightSpec
 
@@ -100,7 +100,8 @@ def fly_main(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     with display.bars() as bars:
         res = fly(spec, status=FlightView(display, bars, f"fly {spec.mission}"),
-                  stop_event=stop)
+                  stop_event=stop, session_clock=SessionClock.VEHICLE if args.vehicle_clock
+                  else SessionClock.WALL)
     wall = time.monotonic() - t0
     if not res.vehicle_seen:  # nothing usable ever came from the vehicle: a link error
         if display.json:

@@ -17,7 +17,7 @@ from ude_offboard.config import key_file_from, resolve_params
 from ude_offboard.control.params import ControllerParams
 from ude_offboard.errors import ConfigError
 from ude_offboard.flight.identify import format_identification, identify
-from ude_offboard.flight.runner import FlightResult, fly
+from ude_offboard.flight.runner import FlightResult, SessionClock, fly
 from ude_offboard.flight.spec import FlightSpec
 
 
@@ -41,6 +41,7 @@ def identify_main(args: argparse.Namespace) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, on_signal)
+    clock = SessionClock.VEHICLE if args.vehicle_clock else SessionClock.WALL
     display = Display.from_args(args)
     display.message(f"identify: hover at {spec.altitude_m or 1.5:g} m, doublets of "
                     f"+-{spec.identify_amplitude_deg:g} deg roll/pitch, logging to {spec.log_path}")
@@ -49,7 +50,7 @@ def identify_main(args: argparse.Namespace) -> int:
         view = FlightView(display, bars, "identify")
 
         def fly_fn(s: FlightSpec, p: ControllerParams) -> FlightResult:
-            return fly(s, p, status=view, stop_event=stop)
+            return fly(s, p, status=view, stop_event=stop, session_clock=clock)
         res = identify(spec, params, fly_fn, max_offset_m=args.max_offset_m)
     wall = time.monotonic() - t0
     if not res.flight.vehicle_seen:

@@ -105,6 +105,10 @@ def _link_args(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--set-params", action="store_true",
                     help="set the vehicle parameters that would change what the setpoint means "
                     "(ArduPilot: GUID_OPTIONS bit 3, ATC_ANGLE_BOOST 0) instead of refusing")
+    sp.add_argument("--vehicle-clock", action="store_true",
+                    help="clock the session by the vehicle's time, for a lockstep simulation "
+                    "(sim-vehicle --lockstep): its timeouts then count simulated seconds and "
+                    "the log's times are simulated time (docs/design.md §10)")
     sp.add_argument("--arming-delay-s", type=float, default=None, metavar="S",
                     help="motors idle for S s after arming; the mission starts after it "
                     "(default: the profile's, 2 for ArduPilot, 0 for PX4)")
