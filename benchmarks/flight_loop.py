@@ -5,10 +5,11 @@
 1. lockstep: a Case II flight (Lissajous, 1.6 m/s wind, `actuator` output) of --duration
    mission seconds; prints simulated seconds per wall second (target >= 5), counting the
    whole flight from the vehicle's boot (set-up and take-off included).
-2. realtime: a hover of --realtime-duration seconds on the wall clock (vehicle in a thread
-   of the same process, as in the demo); prints the receive-to-send latency p50/p99 (target
+   The vehicle runs in a thread of this process (lockstep: flight/simulated.py says why).
+2. realtime: a hover of --realtime-duration seconds on the wall clock (vehicle in a child
+   process, as in `demo --realtime`); prints the receive-to-send latency p50/p99 (target
    p99 <= 2 ms) and the jitter of the setpoint send period (nominal 5 ms).
-Peak resident memory of the process is printed last.
+Peak resident memory of this process and of the vehicle's is printed last.
 """
 
 from __future__ import annotations
@@ -75,7 +76,9 @@ def main() -> None:
         print(table(["flight", "latency p50 ms", "latency p99 ms", "period mean ms",
                      "period std ms", "|jitter| p99 ms", "ended"], rows))
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"\npeak resident memory: {rss_mb:.0f} MB")
+    child_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"\npeak resident memory: {rss_mb:.0f} MB (this process), "
+          f"{child_mb:.0f} MB (the realtime vehicle's process)")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,11 @@ sampled exactly at the control period, with b started from its stationary distri
 which is not modelled). The estimate is truth + e for position and velocity, and the true
 attitude turned by a small body rotation e_att (rad, about the body axes).
 
+One vehicle or many (docs/design.md §14): `EstimateErrorProcesses` is the model's state and
+equations on floats or on numpy arrays of shape (N,) per axis, fed standard normals by its
+caller; `EstimateErrors` is one vehicle's, drawing them from its own generator (a scenario's),
+and a campaign feeds a batch from each case's own stream (campaign/cases.py).
+
 `GPS_EKF`, the figures: PX4 v1.16 SITL, SIH quadrotor, SIH's default GPS noise, EKF2's
 estimate minus the SIH truth measured 70-260 mm RMS horizontally and 220-310 mm vertically,
 hovering or flying (docs/px4-compat.md §9); the error wanders over tens of seconds (GPS
@@ -32,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.quaternion import Quat
 from ude_offboard.control.vec import Vec3
@@ -67,13 +73,13 @@ MODELS = {"gps_ekf": GPS_EKF}
 class _Process:
     """The three axes of one ErrorModel."""
 
-    def __init__(self, model: ErrorModel, first: list[float]) -> None:
+    def __init__(self, model: ErrorModel, first: list) -> None:
         self.m = model
         self.bias = [model.bias_std[i] * first[i] for i in range(3)]
         self._dt = -1.0
         self._phi = self._q = 0.0
 
-    def step(self, dt_s: float, r: list[float]) -> Vec3:
+    def step(self, dt_s: float, r: list) -> Vec3:
         """Advance the bias by dt_s with r[0:3] and add white noise r[3:6]."""
         m = self.m
         b = self.bias
@@ -90,6 +96,29 @@ class _Process:
         return (b[0] + w[0] * r[3], b[1] + w[1] * r[4], b[2] + w[2] * r[5])
 
 
+class EstimateErrorProcesses:
+    """The model's three processes; every number a float or an array of shape (N,)."""
+
+    def __init__(self, model: EstimatorModel, first: list) -> None:
+        """`first`: 9 standard normals (position, velocity, attitude), the biases' start."""
+        self._pos = _Process(model.position_m, first[0:3])
+        self._vel = _Process(model.velocity_m_s, first[3:6])
+        self._att = _Process(model.attitude_rad, first[6:9])
+        self.last: tuple[Vec3, Vec3, Vec3] | None = None  # (pos, vel, attitude) errors
+
+    def apply(self, dt_s: float, r: list, pos: Vec3, vel: Vec3, q: Quat
+              ) -> tuple[Vec3, Vec3, Quat]:
+        """The estimate of the true (pos, vel, q) dt_s after the last, with 18 normals r."""
+        ep = self._pos.step(dt_s, r[0:6])
+        ev = self._vel.step(dt_s, r[6:12])
+        ea = self._att.step(dt_s, r[12:18])
+        self.last = (ep, ev, ea)
+        # q (x) exp(e_att / 2): the estimated body axes turned by e_att from the true ones.
+        q_est = qm.normalize(qm.multiply(q, _small_rotation(ea)))
+        return ((pos[0] + ep[0], pos[1] + ep[1], pos[2] + ep[2]),
+                (vel[0] + ev[0], vel[1] + ev[1], vel[2] + ev[2]), q_est)
+
+
 class EstimateErrors:
     """Draws the estimate's errors once per sample (`apply`), from its own generator."""
 
@@ -97,14 +126,14 @@ class EstimateErrors:
 
     def __init__(self, model: EstimatorModel, rng: np.random.Generator) -> None:
         self._rng = rng
-        first = rng.standard_normal(9).tolist()
-        self._pos = _Process(model.position_m, first[0:3])
-        self._vel = _Process(model.velocity_m_s, first[3:6])
-        self._att = _Process(model.attitude_rad, first[6:9])
+        self._proc = EstimateErrorProcesses(model, rng.standard_normal(9).tolist())
         self._buf: list[float] = []
         self._i = 0
         self._t: float | None = None
-        self.last: tuple[Vec3, Vec3, Vec3] | None = None  # (pos, vel, attitude) errors
+
+    @property
+    def last(self) -> tuple[Vec3, Vec3, Vec3] | None:
+        return self._proc.last
 
     def _normals(self) -> list[float]:
         if self._i + 18 > len(self._buf):
@@ -118,21 +147,17 @@ class EstimateErrors:
         """The estimate at `t_s` of the true (pos, vel, q)."""
         dt = 0.0 if self._t is None else t_s - self._t
         self._t = t_s
-        r = self._normals()
-        ep = self._pos.step(dt, r[0:6])
-        ev = self._vel.step(dt, r[6:12])
-        ea = self._att.step(dt, r[12:18])
-        self.last = (ep, ev, ea)
-        # q (x) exp(e_att / 2): the estimated body axes turned by e_att from the true ones.
-        q_est = qm.normalize(qm.multiply(q, _small_rotation(ea)))
-        return ((pos[0] + ep[0], pos[1] + ep[1], pos[2] + ep[2]),
-                (vel[0] + ev[0], vel[1] + ev[1], vel[2] + ev[2]), q_est)
+        return self._proc.apply(dt, self._normals(), pos, vel, q)
 
 
 def _small_rotation(e: Vec3) -> Quat:
     """exp([0, e / 2]): the rotation by |e| about e / |e|."""
-    a = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
-    if a == 0.0:
-        return qm.IDENTITY
-    s = math.sin(0.5 * a) / a
-    return (math.cos(0.5 * a), e[0] * s, e[1] * s, e[2] * s)
+    a = ew.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    if not ew.is_batch(a):
+        if a == 0.0:
+            return qm.IDENTITY
+        s = math.sin(0.5 * a) / a
+    else:  # per element: sin(a/2)/a -> 1/2 at a = 0, the limit (and the identity)
+        safe = ew.where(a == 0.0, 1.0, a)
+        s = ew.where(a == 0.0, 0.5, ew.sin(0.5 * safe) / safe)
+    return (ew.cos(0.5 * a), e[0] * s, e[1] * s, e[2] * s)

@@ -12,19 +12,25 @@ Differences from `plant.Plant`, chosen for speed over N vehicles: no ground cont
 campaign counts a vehicle below z = 0 as failed), the gusts advance once per control period
 (their correlation time, about 1 s, is 200 periods) from standard normals the caller draws
 from each vehicle's own stream, and no sensor model (the campaign adds its noise).
+
+`px4_stack` gives the onboard loops a campaign's `output = "attitude"` flies the fleet
+through: PX4 v1.16's attitude and rate loops, which run on arrays as on floats.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sim_vehicle.autopilot_params import LOOPS_PX4, loops_of, px4_loop_specs
 from sim_vehicle.disturbances import MassProperties, drag_force, gust_coefficients, gust_step
 from sim_vehicle.dynamics import Flat, diag, make_derivative, rk4_flat
+from sim_vehicle.px4_attitude import Px4AttitudeStack
 from sim_vehicle.vehicle import Mixer, motor_lag_factor, motor_lag_step
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.elementwise import Real
 from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.vec import ZERO3, Vec3
+from ude_offboard.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -129,3 +135,15 @@ class Fleet:
     def omega_frd_rad_s(self) -> Vec3:
         s = self.flat
         return (s[10], s[11], s[12])
+
+
+def px4_stack(nominal: VehicleParams) -> Px4AttitudeStack:
+    """PX4 v1.16's attitude and rate loops with their default parameters, as the autopilot
+    flies them on `nominal` (autopilot_params.px4_loop_specs); they fly a batch as they fly
+    one vehicle (px4_attitude.py, px4_rate.py). ConfigError for a vehicle that flies loops
+    of its own (the Mambo: autopilot_params.OWN_LOOPS)."""
+    if loops_of(nominal) != LOOPS_PX4:
+        raise ConfigError("campaign.output", "'actuator' for this vehicle (it flies its own "
+                          "onboard loops, not PX4's)", nominal.name)
+    params = {k: float(s.default) for k, s in px4_loop_specs(nominal).items()}
+    return Px4AttitudeStack(nominal, params)

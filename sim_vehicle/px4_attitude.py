@@ -20,13 +20,20 @@ SET_ATTITUDE_TARGET's body rates are not this controller's business: PX4 v1.16's
 receiver publishes them as a separate vehicle_rates_setpoint that competes with this
 controller's (measured, docs/px4-compat.md §5), which the autopilot reproduces before the
 rate loop (flight_stack.offboard_rates, SIM_OF_RATES) for either set of loops.
+
+One vehicle or many (docs/design.md §14): every quaternion and vector is a tuple of floats
+(one vehicle) or of numpy arrays of shape (N,) (a batch), the law's branches are
+element-wise selects (`ude_offboard.control.elementwise`), and the gains are shared.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from sim_vehicle.px4_rate import Px4RateControl
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.quaternion import Quat
@@ -39,9 +46,16 @@ def clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+def asin(x: ew.Real) -> ew.Real:
+    return np.arcsin(x) if ew.is_batch(x) else math.asin(x)
+
+
 def canonical(q: Quat) -> Quat:
     """The one of q, -q with a non-negative scalar part (PX4's Quaternion::canonical)."""
-    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+    if not ew.is_batch(q[0]):
+        return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+    s = ew.sign_nonnegative(q[0])  # x (-1) is exact: the same numbers as the branch
+    return (s * q[0], s * q[1], s * q[2], s * q[3])
 
 
 def shortest_rotation(src: Vec3, dst: Vec3) -> Quat:
@@ -49,15 +63,21 @@ def shortest_rotation(src: Vec3, dst: Vec3) -> Quat:
     Quaternion(src, dst)); for opposite vectors a half turn about an axis normal to src."""
     c = cross(src, dst)
     d = dot(src, dst)
-    if c[0] * c[0] + c[1] * c[1] + c[2] * c[2] < 1e-10 and d < 0.0:
-        a = (abs(src[0]), abs(src[1]), abs(src[2]))
-        if a[0] < a[1]:
-            ax = (1.0, 0.0, 0.0) if a[0] < a[2] else (0.0, 0.0, 1.0)
-        else:
-            ax = (0.0, 1.0, 0.0) if a[1] < a[2] else (0.0, 0.0, 1.0)
-        c = cross(src, ax)
-        return qm.normalize((0.0, c[0], c[1], c[2]))
-    return qm.normalize((d + 1.0, c[0], c[1], c[2]))
+    opposite = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2] < 1e-10) & (d < 0.0)
+    if not ew.any_(opposite):
+        return qm.normalize((d + 1.0, c[0], c[1], c[2]))
+    # The axis least aligned with src (per element for a batch: 0/1 factors, exact).
+    a = (abs(src[0]), abs(src[1]), abs(src[2]))
+    x_least = (a[0] < a[1]) & (a[0] < a[2])
+    y_least = ew.not_(a[0] < a[1]) & (a[1] < a[2])
+    z_least = ew.not_(x_least) & ew.not_(y_least)
+    ax = (x_least * 1.0, y_least * 1.0, z_least * 1.0)
+    h = cross(src, ax)
+    half = qm.normalize((abs(d) * 0.0, h[0], h[1], h[2]))
+    if not ew.is_batch(opposite):
+        return half
+    turn = qm.normalize((d + 1.0, c[0], c[1], c[2]))
+    return tuple(ew.where(opposite, half[i], turn[i]) for i in range(4))  # type: ignore[return-value]
 
 
 class Px4AttitudeControl:
@@ -78,30 +98,34 @@ class Px4AttitudeControl:
                            math.radians(p["MC_PITCHRATE_MAX"]),
                            math.radians(p["MC_YAWRATE_MAX"]))
 
-    def update(self, q: Quat, qd: Quat, yawspeed_rad_s: float = 0.0) -> Vec3:
+    def update(self, q: Quat, qd: Quat, yawspeed_rad_s: ew.Real = 0.0) -> Vec3:
         e_z = qm.rotate(q, E3)
         e_z_d = qm.rotate(qd, E3)
         q_red = shortest_rotation(e_z, e_z_d)
-        if abs(q_red[1]) > 1.0 - 1e-5 or abs(q_red[2]) > 1.0 - 1e-5:
-            # Thrust axis exactly reversed: full attitude control (as AttitudeControl.cpp).
+        # Thrust axis exactly reversed: full attitude control (as AttitudeControl.cpp).
+        reversed_ = (abs(q_red[1]) > 1.0 - 1e-5) | (abs(q_red[2]) > 1.0 - 1e-5)
+        if ew.is_batch(reversed_):
+            tilt = qm.multiply(q_red, q)
+            q_red = tuple(ew.where(reversed_, qd[i], tilt[i]) for i in range(4))  # type: ignore[assignment]
+        elif reversed_:
             q_red = qd
         else:
             q_red = qm.multiply(q_red, q)
         q_mix = canonical(qm.multiply(qm.conjugate(q_red), qd))
-        c0 = clamp(q_mix[0], -1.0, 1.0)
-        c3 = clamp(q_mix[3], -1.0, 1.0)
+        c0 = ew.clip(q_mix[0], -1.0, 1.0)
+        c3 = ew.clip(q_mix[3], -1.0, 1.0)
         w = self.yaw_weight
-        qd_w = qm.multiply(q_red, (math.cos(w * math.acos(c0)), 0.0, 0.0,
-                                   math.sin(w * math.asin(c3))))
+        zero = abs(c0) * 0.0  # +0.0, or zeros of the batch's shape
+        qd_w = qm.multiply(q_red, (ew.cos(w * ew.acos(c0)), zero, zero, ew.sin(w * asin(c3))))
         qe = canonical(qm.multiply(qm.conjugate(q), qd_w))
         g = self.gain
         sp = [2.0 * qe[1] * g[0], 2.0 * qe[2] * g[1], 2.0 * qe[3] * g[2]]
-        if yawspeed_rad_s:
+        if ew.is_batch(yawspeed_rad_s) or yawspeed_rad_s:
             z_b = qm.rotate_inverse(q, E3)  # the world z axis in body axes
             sp = [sp[i] + z_b[i] * yawspeed_rad_s for i in range(3)]
         lim = self.rate_limit
-        return (clamp(sp[0], -lim[0], lim[0]), clamp(sp[1], -lim[1], lim[1]),
-                clamp(sp[2], -lim[2], lim[2]))
+        return (ew.clip(sp[0], -lim[0], lim[0]), ew.clip(sp[1], -lim[1], lim[1]),
+                ew.clip(sp[2], -lim[2], lim[2]))
 
 
 class Px4AttitudeStack:

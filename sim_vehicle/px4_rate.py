@@ -31,6 +31,11 @@ Written from a reading of PX4's sources (no code copied); the files, and what ea
 
 The loop runs once per control tick (200 Hz here; PX4 SIH in lockstep also steps its
 sensors at 200 Hz: min(IMU_GYRO_RATEMAX, IMU_INTEGRATION_RATE)).
+
+One vehicle or many (docs/design.md §14): rates and torques are tuples of floats or of numpy
+arrays of shape (N,); the filters' states, the integral and the allocator's saturation
+flags are then arrays too (the clamps and the saturation gating element-wise selects), while
+the gains, the filter coefficients and `integrate` are shared by the batch.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from __future__ import annotations
 import math
 
 from sim_vehicle.vehicle import Mixer
+from ude_offboard.control import elementwise as ew
 from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.vec import ZERO3, Vec3
 
@@ -184,15 +190,13 @@ class Px4RateControl:
             e = rate_sp[k] - w[k]
             out[k] = self.p[k] * e + ii[k] - self.d[k] * dw[k] + self.ff[k] * rate_sp[k]
             if integrate:
-                if self._sat_pos[k]:
-                    e = min(e, 0.0)
-                if self._sat_neg[k]:
-                    e = max(e, 0.0)
+                e = ew.where(self._sat_pos[k], ew.minimum(e, 0.0), e)
+                e = ew.where(self._sat_neg[k], ew.maximum(e, 0.0), e)
                 f = e / I_FACTOR_RATE_RAD_S
-                f = max(0.0, 1.0 - f * f)
+                f = ew.maximum(0.0, 1.0 - f * f)
                 v = ii[k] + f * self.i[k] * e * dt_s
-                if math.isfinite(v):
-                    ii[k] = clamp(v, -self.int_lim[k], self.int_lim[k])
+                ii[k] = ew.where(ew.isfinite(v), ew.clip(v, -self.int_lim[k], self.int_lim[k]),
+                                 ii[k])
         self.integral = (ii[0], ii[1], ii[2])
         # Yaw torque low-pass (MC_YAW_TQ_CUTOFF), applied after the PID as PX4 does.
         if self._yaw_fresh:
@@ -200,7 +204,8 @@ class Px4RateControl:
             self._yaw_fresh = False
         else:
             self._yaw_out += alpha(dt_s, self.yaw_cutoff_hz) * (out[2] - self._yaw_out)
-        u = (clamp(out[0], -1.0, 1.0), clamp(out[1], -1.0, 1.0), clamp(self._yaw_out, -1.0, 1.0))
+        u = (ew.clip(out[0], -1.0, 1.0), ew.clip(out[1], -1.0, 1.0),
+             ew.clip(self._yaw_out, -1.0, 1.0))
         self.normalized = u
         return self._torque(u, thrust_n)
 
@@ -210,12 +215,14 @@ class Px4RateControl:
         # The allocator's status for the next step: the torque the rotors cannot give, by
         # sign (ControlAllocator publishes unallocated_torque = setpoint - allocated).
         rotors, sat = self._mixer.mix(thrust_n, tau)
-        if sat.any:
+        any_sat = sat.roll_pitch | sat.thrust | sat.yaw | sat.rotor
+        if ew.any_(any_sat):
             _, got = self._mixer.unmix(rotors)
             miss = (tau[0] - got[0], tau[1] - got[1], tau[2] - got[2])
             eps = (1e-6 * s[0], 1e-6 * s[1], 1e-6 * s[2])
-            self._sat_pos = (miss[0] > eps[0], miss[1] > eps[1], miss[2] > eps[2])
-            self._sat_neg = (miss[0] < -eps[0], miss[1] < -eps[1], miss[2] < -eps[2])
+            # any_sat & ...: a batch's unsaturated vehicles report nothing (as the branch)
+            self._sat_pos = tuple(any_sat & (miss[i] > eps[i]) for i in range(3))  # type: ignore[assignment]
+            self._sat_neg = tuple(any_sat & (miss[i] < -eps[i]) for i in range(3))  # type: ignore[assignment]
         else:
             self._sat_pos = self._sat_neg = (False, False, False)
         return tau

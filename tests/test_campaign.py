@@ -8,11 +8,14 @@ from pathlib import Path
 
 import pytest
 
+from ude_offboard.campaign.batch import fly_cases
+from ude_offboard.campaign.cases import draw_cases
 from ude_offboard.campaign.replay import replay_case
 from ude_offboard.campaign.results import rows, summary
-from ude_offboard.campaign.run import ray_available, run_campaign
+from ude_offboard.campaign.run import campaign_params, ray_available, run_campaign
 from ude_offboard.campaign.spec import load_campaign, spec_from_dict
 from ude_offboard.cli import main
+from ude_offboard.errors import ConfigError
 from ude_offboard.log.reader import read_log
 from ude_offboard.log.topics import STATE_TOPIC
 
@@ -106,3 +109,73 @@ def test_bundled_campaigns_load():
     for name in ("recovery_10k", "recovery_rest_10k", "robust_case2"):
         spec = load_campaign(name)
         assert spec.cases >= 1000 and Path(name).stem == spec.name
+
+
+def test_bundled_px4_attitude_campaign_loads():
+    from sim_vehicle.estimator import ESTIMATORS  # the names spec.py must mirror
+    from ude_offboard.campaign.spec import ESTIMATORS as NAMES
+    assert NAMES == ESTIMATORS
+    spec = load_campaign("px4_sih_robust")
+    assert spec.output == "attitude" and spec.presets == ("hand", "tuned_attitude")
+    assert spec.cases >= 200 and spec.name == "px4_sih_robust"
+
+
+def _px4_spec(duration_s: float) -> dict:
+    doc = {"campaign": {"name": "px4", "cases": 6, "seed": 7, "duration_s": duration_s,
+                        "mode": "lissajous", "config": "px4_sih_quadx", "presets": ["hand"],
+                        "output": "attitude", "physics_hz": 400.0, "metrics_from_s": 1.0},
+           "uncertainty": {"mass_rel": 0.2, "inertia_rel": 0.2, "com_offset_max_m": 0.01},
+           "wind": {"mean_max_m_s": 2.0, "gust_std_m_s": [0.3, 0.3, 0.1],
+                    "drag_linear_n_s_m": 1.0},
+           "sensors": {"position_noise_m": 0.02, "velocity_noise_m_s": 0.05,
+                       "gyro_noise_rad_s": 0.01, "attitude_noise_rad": 0.002}}
+    return doc
+
+
+def test_attitude_output_batched_equals_one_at_a_time_and_tracks():
+    """`output = "attitude"`: the companion through PX4's attitude and rate loops at 125 Hz,
+    six uncertain vehicles flown at once and one by one, agree to 1e-9; all track."""
+    spec = spec_from_dict(_px4_spec(4.0))
+    params = campaign_params(spec.config, "hand", "ude")
+    cases = draw_cases(spec, params.vehicle, 0, spec.cases)
+    batch = fly_cases(spec, params, cases)
+    for k in range(spec.cases):
+        one = fly_cases(spec, params, cases.scalar(k), scalar=True)
+        for key, value in one.items():
+            assert value[0] == pytest.approx(batch[key][k], rel=1e-9, abs=1e-9), (key, k)
+    assert batch["valid"].all() and not batch["below_ground"].any()
+    assert (batch["peak_error_m"] < 0.5).all()  # the Lissajous flown, not just survived
+
+
+def test_attitude_output_needs_px4_loops_and_a_flight_stack():
+    doc = _px4_spec(2.0)
+    doc["campaign"]["config"] = "mambo"  # the Mambo flies its own loops
+    doc["campaign"]["presets"] = ["default"]
+    spec = spec_from_dict(doc)
+    params = campaign_params(spec.config, "default", "ude")
+    with pytest.raises(ConfigError, match=r"campaign\.output"):
+        fly_cases(spec, params, draw_cases(spec, params.vehicle, 0, 2))
+
+
+def _hover_spec(sensors: dict) -> dict:
+    return {"campaign": {"name": "est", "cases": 4, "seed": 11, "duration_s": 3.0,
+                         "mode": "hover", "physics_hz": 400.0, "metrics_from_s": 0.5},
+            "uncertainty": {"mass_rel": 0.1}, "sensors": sensors}
+
+
+def test_estimator_errors_and_delay_batched_equal_one_at_a_time():
+    """The estimator's wandering bias and white noise (sim_vehicle/estimator.py on arrays)
+    and a sensor delay: batched and one at a time agree; the bias moves the true vehicle."""
+    spec = spec_from_dict(_hover_spec({"estimator": "gps_ekf", "delay_s": 0.02,
+                                       "gyro_noise_rad_s": 0.005}))
+    params = campaign_params(spec.config, "default", "ude")
+    cases = draw_cases(spec, params.vehicle, 0, spec.cases)
+    batch = fly_cases(spec, params, cases)
+    for k in range(spec.cases):
+        one = fly_cases(spec, params, cases.scalar(k), scalar=True)
+        for key, value in one.items():
+            assert value[0] == pytest.approx(batch[key][k], rel=1e-9, abs=1e-9), (key, k)
+    clean = fly_cases(spec_from_dict(_hover_spec({})), params, cases)
+    assert batch["valid"].all() and clean["valid"].all()
+    # the controller holds its estimate, so the truth sits a bias (0.15-0.25 m sigma) away
+    assert batch["rmse_m"].mean() > 3.0 * clean["rmse_m"].mean() + 0.02

@@ -191,3 +191,82 @@ def test_gain_margin_is_the_gain_that_destabilizes_the_real_loop(axis):
         assert max_real(0.98 * kd) > 0.0 > max_real(1.02 * kd)
     else:
         assert axis == "x"  # x has no lower limit (the drag removes the -270 deg)
+
+
+def _simulated_loop(preset: str, w: float, amp_m: float = 0.02) -> complex:
+    """L(jw) of the simulated PX4 vehicle's x loop, cut at the position the companion reads:
+    sim_vehicle's Autopilot (PX4 v1.16's loops) and the SIH Plant with SIH's drag, in the
+    air, the real Cascade at 200 Hz with one tick of lag; a sine added to the measured x
+    position (and its derivative to the velocity). x = -L y_measured, so L = -X / Y."""
+    from sim_vehicle import autopilot as ap_mod
+    from sim_vehicle.autopilot import Autopilot
+    from sim_vehicle.disturbances import WindParams
+    from sim_vehicle.flight_stack import flight_stack
+    from sim_vehicle.plant import Plant
+    from sim_vehicle.scenario import InitialState, Scenario
+    from sim_vehicle.vehicle import vehicle_from_config
+    from ude_offboard.control import quaternion as qm
+    from ude_offboard.control.cascade import Cascade
+    from ude_offboard.control.types import Measurement, Reference
+
+    dt = 0.005
+    veh = vehicle_from_config("px4_sih_quadx")
+    plant = Plant(veh, Scenario(initial=InitialState(pos_ned_m=(0.0, 0.0, -2.0),
+                                                     motors_at_hover=True),
+                                wind=WindParams(drag_linear_n_s_m=1.0,
+                                                drag_quadratic_n_s2_m2=0.0),
+                                angular_drag_n_m_s=0.025))
+    ap = Autopilot(veh, {}, stack=flight_stack("px4"))
+    ap.start_in_air()
+    hover = veh.hover_thrust_n / veh.thrust_max_n
+    k = 0
+    for _ in range(300):  # level hold, then OFFBOARD
+        ap.on_attitude_target(k * dt, 7, qm.IDENTITY, (0.0, 0.0, 0.0), hover)
+        out = ap.update(k * dt, dt, plant.sensors(), plant.landed)
+        plant.step(dt, out.thrust_n, out.torque_frd_nm)
+        k += 1
+        if k == 100:
+            assert ap.set_mode(k * dt, ap_mod.MAIN_OFFBOARD, 0) == ap_mod.ACCEPTED
+    cas = Cascade(load_params(PX4, preset=preset))
+    x0 = plant.truth.pos_ned_m
+    ref = Reference(pos_ned_m=x0)
+    period = 2 * math.pi / w
+    skip, n = round(2 * period / dt), round(max(4 * period, 6.0) / dt)
+    prev, xs, ys = None, [], []
+    for i in range(skip + n):
+        tr = plant.truth
+        d, dv = amp_m * math.sin(w * i * dt), amp_m * w * math.cos(w * i * dt)
+        meas = Measurement((tr.pos_ned_m[0] + d, tr.pos_ned_m[1], tr.pos_ned_m[2]),
+                           (tr.vel_ned_m_s[0] + dv, tr.vel_ned_m_s[1], tr.vel_ned_m_s[2]),
+                           tr.q_wxyz, tr.omega_frd_rad_s)
+        cmd = cas.update(dt, prev or meas, ref)
+        prev = meas
+        assert cmd.valid
+        assert ap.on_attitude_target(k * dt, 7, cmd.q_m_wxyz, (0.0, 0.0, 0.0),
+                                     cmd.thrust_n / veh.thrust_max_n).accepted
+        out = ap.update(k * dt, dt, plant.sensors(), plant.landed)
+        plant.step(dt, out.thrust_n, out.torque_frd_nm)
+        k += 1
+        xs.append(tr.pos_ned_m[0] - x0[0])
+        ys.append(tr.pos_ned_m[0] - x0[0] + d)
+    basis = np.exp(-1j * w * dt * np.arange(skip + n))[skip:]
+    return complex(-(np.array(xs[skip:]) @ basis) / (np.array(ys[skip:]) @ basis))
+
+
+@pytest.mark.slow
+def test_the_attitude_output_model_matches_the_simulated_px4_loop():
+    """The model's loop against the simulated PX4 vehicle's, measured, near the tuned
+    preset's gain crossover and its phase crossover (docs/design.md §3.8): the same gain
+    within 10 %, the model's phase at most 8 deg behind and never ahead by more than 2 (it
+    may be conservative, not optimistic)."""
+    p = load_params(PX4, preset="tuned_attitude")
+    a = analyze_attitude_output(p).models[0].axis("x")
+    loop, _ = attitude_output_loop(p, "x")
+    a0, b, c = loop.cut_command()
+    for w in (a.crossover_rad_s, a.phase_crossover_rad_s):
+        s = 1j * w * np.eye(a0.shape[0]) - a0
+        model = complex(-(c @ np.linalg.solve(s, b))[0, 0])
+        sim = _simulated_loop("tuned_attitude", w)
+        assert abs(model) == pytest.approx(abs(sim), rel=0.1), (w, model, sim)
+        lag = math.degrees(np.angle(sim / model))  # > 0: the model lags the simulation
+        assert -2.0 < lag < 8.0, (w, lag)

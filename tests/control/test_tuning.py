@@ -9,10 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ude_offboard.control import load_params
+from ude_offboard.control import load_params, tuning
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.analysis import analyze_output
 from ude_offboard.control.cascade import Cascade
+from ude_offboard.control.reference_model import ReferenceModel
 from ude_offboard.control.tuning import format_tune, highest, noise_response, tune
 from ude_offboard.control.types import Measurement, Reference
 from ude_offboard.errors import ConfigError
@@ -53,28 +54,59 @@ def test_tuned_presets_are_accepted_by_analyze_at_the_margin(name, request):
     assert x.limited_by and x.margins.pm_deg >= 45.0
 
 
-def test_attitude_design_for_px4_is_slower_than_hand_and_the_mambo(px4_attitude,
-                                                                     mambo_actuator):
+def _low_frequency_gain(d) -> float:
+    """k1 / T_xi: below the crossover the loop is (k1 / T_xi) / s^3."""
+    return d.gains[0] / d.gains[2]
+
+
+def test_attitude_design_for_px4_places_the_shape_kept_and_beats_all_poles_at_w(
+        px4_attitude, monkeypatch):
     x = px4_attitude.position[0]
     k1, k2, t_xi = x.gains
-    # all three poles of (12)'s nominal loop at -w
-    assert k1 == pytest.approx(x.bandwidth ** 2, rel=1e-3)
-    assert k2 == pytest.approx(2 * x.bandwidth, rel=1e-3)
-    assert t_xi == pytest.approx(1 / x.bandwidth, rel=1e-3)
+    zeta, rho = x.shape
+    assert x.shape in tuning.POSITION_SHAPES
+    # (12)'s nominal loop (s + 1/T_xi)(s^2 + k2 s + k1) has its poles where the shape says
+    w = x.bandwidth
+    poles = sorted(np.roots([1.0, k2 + 1 / t_xi, k1 + k2 / t_xi, k1 / t_xi]), key=abs)
+    want = sorted([-rho * w, w * complex(-zeta, math.sqrt(1 - zeta ** 2)),
+                   w * complex(-zeta, -math.sqrt(1 - zeta ** 2))], key=abs)
+    assert np.allclose(sorted(poles, key=lambda p: (abs(p), p.imag)),
+                       sorted(want, key=lambda p: (abs(p), p.imag)), rtol=2e-3, atol=2e-3)
     hand = load_params(PX4, preset="hand").position
     assert k2 + 1 / t_xi < hand.k2[0] + 1 / hand.t_xi_s[0]  # hand's velocity gain: 6.3 1/s
-    assert x.bandwidth < mambo_actuator.position[0].bandwidth
-    # the reference model: critically damped at twice PX4's roll/pitch wn (11.4 rad/s)
-    rm = px4_attitude.params.reference_model
-    assert math.sqrt(rm.a_m1[0]) == pytest.approx(22.8, rel=1e-3)
-    assert rm.a_m2[0] == pytest.approx(2 * math.sqrt(rm.a_m1[0]), rel=1e-3)
+    # the family's point: more low-frequency gain than all poles at -w, at the same margins
+    base = load_params(PX4, preset="hand")
+    monkeypatch.setattr(tuning, "POSITION_SHAPES", ((1.0, 1.0),))
+    single = tune(base, "attitude", 45.0)
+    assert single.ok
+    assert _low_frequency_gain(x) > 1.5 * _low_frequency_gain(single.position[0])
 
 
-def test_a_stricter_margin_gives_a_lower_bandwidth():
+def test_attitude_reference_model_is_fast_and_within_the_rate_limit(px4_attitude):
+    """On --output attitude (14) is only lag in the loop: as fast as the command can carry,
+    and a full tilt reversal keeps omega_m within rate_max (the cascade refuses beyond)."""
+    p = px4_attitude.params
+    rm, v = p.reference_model, p.vehicle
+    w_m = math.sqrt(rm.a_m1[0])
+    assert rm.a_m2[0] == pytest.approx(2 * w_m, rel=1e-3)  # critically damped
+    assert w_m <= 0.25 * math.pi * p.flight_stack.telemetry_rate_hz * (1 + 1e-3)
+    assert w_m > 4.0 * p.flight_stack.attitude_wn_rad_s[0]
+    tilt = math.radians(p.position.tilt_max_deg)
+    model = ReferenceModel(rm)
+    dt = 1.0 / p.flight_stack.telemetry_rate_hz
+    model.update(dt, qm.from_euler_zyx(-tilt, 0.0, 0.0), qm.from_euler_zyx(-tilt, 0.0, 0.0))
+    peak = 0.0
+    for _ in range(200):
+        _, omega_m, _ = model.update(dt, qm.from_euler_zyx(tilt, 0.0, 0.0))
+        peak = max(peak, abs(omega_m[0]))
+    assert 0.8 * v.rate_max_rad_s[0] < peak <= v.rate_max_rad_s[0]
+
+
+def test_a_stricter_margin_gives_a_lower_gain():
     base = load_params(PX4, preset="hand")
     loose, strict = tune(base, "attitude", 40.0), tune(base, "attitude", 55.0)
     assert strict.ok and loose.ok
-    assert strict.position[0].bandwidth < loose.position[0].bandwidth
+    assert _low_frequency_gain(strict.position[0]) < _low_frequency_gain(loose.position[0])
     assert strict.position[0].margins.pm_deg >= 55.0
 
 
@@ -93,7 +125,8 @@ def test_noise_limits_the_design_when_the_estimate_is_noisy():
     assert "noise" in x.limited_by and x.noise <= x.noise_limit
     assert x.noise == pytest.approx(x.noise_limit, rel=0.01)  # at the limit, not below it
     assert noise_response(r.params).tilt_rms_deg[0] == pytest.approx(x.noise)
-    assert x.bandwidth < tune(base, "attitude", 45.0).position[0].bandwidth
+    assert _low_frequency_gain(x) < _low_frequency_gain(
+        tune(base, "attitude", 45.0).position[0])
 
 
 def test_attitude_tune_needs_a_flight_stack():

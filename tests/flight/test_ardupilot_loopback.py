@@ -10,6 +10,7 @@ import threading
 import time
 
 import pytest
+from udprelay import UdpRelay
 
 from sim_vehicle.endpoint import SimVehicle
 from sim_vehicle.vehicle import vehicle_from_config
@@ -88,50 +89,29 @@ def _frames(data: bytes) -> list[tuple[int, bytes]]:
     return out
 
 
-class Cut:
+class Cut(UdpRelay):
     """A relay vehicle <-> companion that, once `armed` and `after` more ATTITUDE_QUATERNION
     frames have passed, drops the vehicle's telemetry (`uplink` False) or everything the
     companion sends (`uplink` True: setpoints and commands no longer arrive)."""
 
     def __init__(self, companion_port: int, after: int, uplink: bool) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.1)
-        self.port = self.sock.getsockname()[1]
-        self.companion = ("127.0.0.1", companion_port)
-        self.vehicle: tuple[str, int] | None = None
         self.after, self.uplink = after, uplink
         self.armed = threading.Event()
         self.cut = False
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
+        super().__init__(companion_port)
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            if addr == self.companion:
-                if self.vehicle is not None and not (self.cut and self.uplink):
-                    self.sock.sendto(data, self.vehicle)
-                continue
-            self.vehicle = addr
-            kept = b""
-            for msgid, frame in _frames(data):
-                if self.armed.is_set() and msgid == MSG_ATTITUDE_QUATERNION and not self.cut:
-                    self.after -= 1
-                    self.cut = self.after <= 0
-                if not (self.cut and not self.uplink and msgid in TELEMETRY_IDS):
-                    kept += frame
-            if kept:
-                self.sock.sendto(kept, self.companion)
+    def to_vehicle(self, data: bytes) -> list[bytes]:
+        return [] if self.cut and self.uplink else [data]
 
-    def close(self) -> None:
-        self._stop.set()
-        self._t.join(2)
-        self.sock.close()
+    def to_companion(self, data: bytes) -> list[bytes]:
+        kept = b""
+        for msgid, frame in _frames(data):
+            if self.armed.is_set() and msgid == MSG_ATTITUDE_QUATERNION and not self.cut:
+                self.after -= 1
+                self.cut = self.after <= 0
+            if not (self.cut and not self.uplink and msgid in TELEMETRY_IDS):
+                kept += frame
+        return [kept] if kept else []
 
 
 def _cut_flight(tmp_path, uplink: bool):

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import random
 import socket
-import threading
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from udprelay import UdpRelay
 
 from ude_offboard.analysis.report import report_from_log
 from ude_offboard.config import bundled_config, load_params, scenario_path
@@ -20,22 +20,14 @@ from ude_offboard.flight import FlightSpec, fly
 from ude_offboard.flight.simulated import LOCKSTEP_STALE_S
 
 
-class Relay:
+class Relay(UdpRelay):
     """vehicle -> (mangled) -> companion, companion -> vehicle, on loopback."""
 
     def __init__(self, companion_port: int, seed: int = 5) -> None:
         self.rng = random.Random(seed)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
-        self.companion = ("127.0.0.1", companion_port)
-        self.vehicle: tuple[str, int] | None = None
         self.mangled = 0
         self.forger = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-        self._stop = threading.Event()
-        self._t = threading.Thread(target=self._run, daemon=True)
-        self._t.start()
+        super().__init__(companion_port, timeout_s=0.2)
 
     def _forge(self) -> bytes:
         kind = self.rng.randrange(3)
@@ -48,35 +40,21 @@ class Relay:
             m = self.forger.attitude_quaternion_encode(4_000_000_000, 0.3, 0, 0, 0, 0, 0, 0)
         return bytes(m.pack(self.forger))
 
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            if addr == self.companion:
-                if self.vehicle is not None:
-                    self.sock.sendto(data, self.vehicle)
-                continue
-            self.vehicle = addr
-            r = self.rng.random()
-            if r < 0.02:
-                self.sock.sendto(data, self.companion)  # duplicated
-            elif r < 0.04:
-                self.sock.sendto(data[: self.rng.randrange(1, max(2, len(data)))], self.companion)
-                self.mangled += 1
-            elif r < 0.06:
-                self.sock.sendto(self.rng.randbytes(self.rng.randrange(1, 300)), self.companion)
-                self.mangled += 1
-            elif r < 0.07:
-                self.sock.sendto(self._forge(), self.companion)
-                self.mangled += 1
-            self.sock.sendto(data, self.companion)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._t.join(2)
-        self.sock.close()
+    def to_companion(self, data: bytes) -> list[bytes]:
+        r = self.rng.random()
+        out = []
+        if r < 0.02:
+            out.append(data)  # duplicated
+        elif r < 0.04:
+            out.append(data[: self.rng.randrange(1, max(2, len(data)))])
+            self.mangled += 1
+        elif r < 0.06:
+            out.append(self.rng.randbytes(self.rng.randrange(1, 300)))
+            self.mangled += 1
+        elif r < 0.07:
+            out.append(self._forge())
+            self.mangled += 1
+        return [*out, data]
 
 
 def test_flight_survives_a_hostile_link(tmp_path) -> None:

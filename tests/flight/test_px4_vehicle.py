@@ -4,7 +4,7 @@ paper's Lissajous at 1 m through `--output attitude`, in lockstep over loopback 
 
 The README quotes these figures (`python benchmarks/px4_comparison.py`): the UDE with the
 `hand` preset tracks to 60 / 65 / 91 mm against the estimate, the `tune`d preset to
-119 / 101 / 72 mm, the simulated flight stack's own position controller to 177 / 108 / 80 mm.
+75 / 70 / 65 mm, the simulated flight stack's own position controller to 177 / 108 / 80 mm.
 """
 
 from __future__ import annotations
@@ -41,16 +41,24 @@ def px4_own() -> tuple[float, float, float]:
     return mod.fly_px4_lissajous().rmse_vs_estimate_mm
 
 
-def test_the_tuned_preset_tracks_on_the_px4_vehicle(tmp_path: Path) -> None:
-    x, y, z = _ude(tmp_path, "tuned_attitude")
-    assert x < 1.5 * 119 and y < 1.5 * 101 and z < 1.5 * 72
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory: pytest.TempPathFactory) -> tuple[float, float, float]:
+    """`tune --output attitude`'s preset (designed for 45 deg and 6 dB on the model)."""
+    return _ude(tmp_path_factory.mktemp("tuned"), "tuned_attitude")
+
+
+def test_the_tuned_preset_tracks_on_the_px4_vehicle(tuned) -> None:
+    x, y, z = tuned
+    assert x < 1.5 * 75 and y < 1.5 * 70 and z < 1.5 * 65
     # ... and beats what real PX4's own position controller did (240 / 325 / 118 mm).
     assert x < 240 and y < 325 and z < 118
 
 
-def test_the_ude_beats_the_flight_stacks_own_position_controller(tmp_path: Path,
-                                                                 px4_own) -> None:
-    """Same vehicle, same estimator errors: the companion's UDE (hand preset) against the
-    simulated PX4 position controller, per horizontal axis (target <= 0.7x)."""
-    ude = _ude(tmp_path, "hand")
+@pytest.mark.parametrize("preset", ["tuned_attitude", "hand"])
+def test_the_ude_beats_the_flight_stacks_own_position_controller(tmp_path: Path, px4_own,
+                                                                 tuned, preset) -> None:
+    """Same vehicle, same estimator errors: the companion's UDE (the tuned preset, which
+    analyze accepts at 45 deg, and `hand`) against the simulated PX4 position controller,
+    per horizontal axis (target <= 0.7x)."""
+    ude = tuned if preset == "tuned_attitude" else _ude(tmp_path, preset)
     assert ude[0] <= 0.7 * px4_own[0] and ude[1] <= 0.7 * px4_own[1], (ude, px4_own)

@@ -21,6 +21,8 @@ from log_testkit import Sender, check_schema
 pytest.importorskip("pyulog")
 
 from mcap.reader import make_reader
+from mcap.records import Channel, Schema
+from mcap.stream_reader import StreamReader
 
 from ude_offboard.cli import main
 from ude_offboard.errors import ConfigError, LogError
@@ -409,3 +411,34 @@ def test_report_scores_px4s_estimate_after_an_import(real_flight: Path, tmp_path
     assert main(["report", str(real_flight), "--estimate", "ulog"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no PX4 estimate in the log" in err[0]
+
+
+def _schema_of_channels(path: Path) -> tuple[list[Schema], dict[str, int]]:
+    """Every schema record of the file's data section (the summary repeats them by design),
+    and each topic's schema id, read with mcap's own stream reader."""
+    data_schemas, topics = [], {}
+    with open(path, "rb") as f:
+        for r in StreamReader(f).records:
+            if isinstance(r, Schema) and r.id not in {s.id for s in data_schemas}:
+                data_schemas.append(r)
+            elif isinstance(r, Channel):
+                topics[r.topic] = r.schema_id
+    return data_schemas, topics
+
+
+def test_the_merged_log_writes_each_schema_once(real_flight: Path, flight, tmp_path: Path
+                                                ) -> None:
+    ulg, _, _, _ = flight
+    merged = tmp_path / "merged.mcap"
+    import_ulog(ulg, real_flight, out_path=merged)
+    import_ulog(ulg, merged)  # a second import replaces the first's channels, schemas too
+    found, topics = _schema_of_channels(merged)
+    kinds = [(s.name, s.encoding, s.data) for s in found]
+    assert len(kinds) == len(set(kinds)), sorted(s.name for s in found)
+    # Channels of one type share one: the companion's (rx and tx HEARTBEAT, both poses),
+    # PX4's pose with the companion's, and two instances of one uORB topic.
+    assert topics["/mavlink/rx/HEARTBEAT"] == topics["/mavlink/tx/HEARTBEAT"]
+    assert topics["/pose/actual"] == topics["/pose/reference"] == topics[PX4_POSE_TOPIC]
+    assert topics["/px4/actuator_outputs"] == topics["/px4/actuator_outputs/1"]
+    # ... and every schema is in use (none left from the replaced import).
+    assert {s.id for s in found} == set(topics.values()) - {0}

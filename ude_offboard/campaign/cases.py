@@ -4,7 +4,8 @@ shard, worker or backend flies it (docs/design.md §14).
 Case k uses three generators, SeedSequence(seed, spawn_key=(k, s)): s = 0 draws its
 parameters (a fixed number of uniforms and normals, always all of them, in a fixed order:
 what a distribution of the file does not use is drawn anyway, so enabling one leaves the
-others' values alone), s = 1 its gusts and s = 2 its sensor noise, in blocks of
+others' values alone), s = 1 its gusts, s = 2 its sensor noise and s = 3 its estimator's
+errors (9 normals for the biases' start, then 18 per period), in blocks of
 NOISE_BLOCK_STEPS control periods.
 
 Distributions (spec.py names the keys):
@@ -29,6 +30,8 @@ from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.vec import Vec3
 
 NOISE_BLOCK_STEPS = 200
+NOISE_WIDTH = {"gust": 3, "sensor": 12,  # position, velocity, gyro, attitude (3 each)
+               "estimator": 18}  # bias and white per axis of position, velocity, attitude
 _UNIFORMS = 16
 _NORMALS = 15
 
@@ -130,16 +133,14 @@ def draw_cases(spec: CampaignSpec, vehicle: VehicleParams, first: int, n: int) -
 
 
 class NoiseStreams:
-    """The gust and sensor normals of cases first..first+n-1, block by block."""
+    """The gust, sensor and estimator normals of cases first..first+n-1, block by block."""
 
-    GUST = 3
-    SENSOR = 12  # position, velocity, gyro, attitude (3 each)
-
-    def __init__(self, spec: CampaignSpec, first: int, n: int, gusts: bool, sensors: bool
-                 ) -> None:
+    def __init__(self, spec: CampaignSpec, first: int, n: int, gusts: bool, sensors: bool,
+                 estimator: bool = False) -> None:
         self.n = n
         self._gen = {name: [_rng(spec.seed, first + i, s) for i in range(n)]
-                     for name, s, on in (("gust", 1, gusts), ("sensor", 2, sensors)) if on}
+                     for name, s, on in (("gust", 1, gusts), ("sensor", 2, sensors),
+                                         ("estimator", 3, estimator)) if on}
         self._block: dict[str, np.ndarray] = {}
         self._start = -1
 
@@ -151,16 +152,23 @@ class NoiseStreams:
         if start != self._start:
             self._start = start
             for key, gens in self._gen.items():
-                width = self.GUST if key == "gust" else self.SENSOR
+                width = NOISE_WIDTH[key]
                 # (n, block, width) -> (block, width, n)
                 self._block[key] = np.stack([g.standard_normal((NOISE_BLOCK_STEPS, width))
                                              for g in gens], axis=2)
         return self._block[name][step - start]
 
-    def start_gusts(self) -> Vec3 | None:
-        """The stationary start of the gusts: one more normal triple per case, drawn first."""
-        gens = self._gen.get("gust")
+    def _first(self, name: str, width: int) -> np.ndarray | None:
+        gens = self._gen.get(name)
         if gens is None:
             return None
-        z = np.stack([g.standard_normal(3) for g in gens], axis=1)
-        return (z[0], z[1], z[2])
+        return np.stack([g.standard_normal(width) for g in gens], axis=1)
+
+    def start_gusts(self) -> Vec3 | None:
+        """The stationary start of the gusts: one more normal triple per case, drawn first."""
+        z = self._first("gust", 3)
+        return None if z is None else (z[0], z[1], z[2])
+
+    def start_estimator(self) -> np.ndarray | None:
+        """The biases' stationary start, (9, n) normals drawn first from their stream."""
+        return self._first("estimator", 9)

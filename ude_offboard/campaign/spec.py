@@ -2,7 +2,10 @@
 
     [campaign]      name, cases, seed, duration_s, mode ("recovery" | "lissajous" | "hover"),
                     config (vehicle config: bundled name or path), presets, controllers,
-                    control_hz, physics_hz, shard_cases, metrics_from_s, worst_cases
+                    control_hz, physics_hz, shard_cases, metrics_from_s, worst_cases,
+                    output ("actuator": the cascade's torques fly the plant | "attitude":
+                    q_m and F go to the vehicle's PX4 attitude and rate loops at the
+                    config's [flight_stack] telemetry rate, docs/design.md §14)
     [recovery]      reference ("level_at_heading" | "identity"), start_altitude_m
     [success]       tilt_deg + within_s (recovery: tilt below tilt_deg by within_s),
                     max_error_m (tracking: peak position error after metrics_from_s);
@@ -17,7 +20,10 @@
     [disturbance]   force_max_n, torque_max_nm (constant, uniform in the ball),
                     step_torque_max_nm + step_time_s (a torque step)
     [sensors]       position_noise_m, velocity_noise_m_s, gyro_noise_rad_s,
-                    attitude_noise_rad (white, per axis standard deviations)
+                    attitude_noise_rad (white, per axis standard deviations),
+                    estimator ("none" | "gps_ekf": the estimate's slowly wandering bias plus
+                    white noise on position, velocity and attitude, sim_vehicle/estimator.py),
+                    delay_s (the controller's measurement this old, in whole control periods)
 
 Every table but [campaign] is optional; an unknown key is a ConfigError naming it. Case k of
 a campaign is drawn from SeedSequence(seed, spawn_key=(k,)) alone (campaign/cases.py), so a
@@ -47,6 +53,9 @@ from ude_offboard.errors import ConfigError
 MODES = ("recovery", "lissajous", "hover")
 REFERENCES = ("level_at_heading", "identity")
 ATTITUDES = ("uniform", "level")
+OUTPUTS = ("actuator", "attitude")
+ESTIMATORS = ("none", "gps_ekf")  # sim_vehicle.estimator.MODELS' names (the layers keep
+# sim_vehicle out of this module; campaign/batch.py looks the name up there)
 
 
 def _range(key: str, value: object, positive: bool = False) -> tuple[float, float]:
@@ -114,10 +123,14 @@ class SensorNoise:
     velocity_noise_m_s: float = 0.0
     gyro_noise_rad_s: float = 0.0
     attitude_noise_rad: float = 0.0
+    estimator: str = "none"
+    delay_s: float = 0.0
 
     @property
     def any(self) -> bool:
-        return any(getattr(self, f.name) > 0.0 for f in dataclasses.fields(self))
+        """Any white noise at all."""
+        return (self.position_noise_m > 0.0 or self.velocity_noise_m_s > 0.0
+                or self.gyro_noise_rad_s > 0.0 or self.attitude_noise_rad > 0.0)
 
 
 @dataclass(frozen=True)
@@ -135,6 +148,7 @@ class CampaignSpec:
     shard_cases: int = 1000  # a shard's size is fixed: the same arrays whatever the workers
     metrics_from_s: float = 0.0
     worst_cases: int = 5
+    output: str = "actuator"
     recovery: Recovery = field(default_factory=Recovery)
     success: Success = field(default_factory=Success)
     initial: Initial = field(default_factory=Initial)
@@ -218,6 +232,7 @@ def spec_from_dict(doc: dict) -> CampaignSpec:
         "controllers": lambda k, v: _names(k, v, tuple(str(c) for c in Controller)),
         "control_hz": _pos, "physics_hz": _pos, "shard_cases": _int,
         "metrics_from_s": _nonneg, "worst_cases": lambda k, v: _int(k, v, 0),
+        "output": lambda k, v: check_str(k, v, OUTPUTS),
     }
     top = _table(doc, "campaign", _Top, conv)
     for k in ("name", "cases", "seed", "duration_s", "mode"):
@@ -247,7 +262,8 @@ def spec_from_dict(doc: dict) -> CampaignSpec:
             "step_time_s": _nonneg}),
         sensors=_table(doc, "sensors", SensorNoise, {
             "position_noise_m": _nonneg, "velocity_noise_m_s": _nonneg,
-            "gyro_noise_rad_s": _nonneg, "attitude_noise_rad": _nonneg}),
+            "gyro_noise_rad_s": _nonneg, "attitude_noise_rad": _nonneg,
+            "estimator": lambda k, v: check_str(k, v, ESTIMATORS), "delay_s": _nonneg}),
     )
     if spec.metrics_from_s >= spec.duration_s:
         raise ConfigError("campaign.metrics_from_s", f"< duration_s = {spec.duration_s}",
@@ -272,6 +288,7 @@ class _Top:
     shard_cases: int | None = None
     metrics_from_s: float | None = None
     worst_cases: int | None = None
+    output: str | None = None
 
 
 def _rel(key: str, v: object) -> float:

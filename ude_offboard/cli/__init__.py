@@ -7,41 +7,50 @@ errors to exit codes (cli/exit_codes.py, docs/design.md §7).
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
 
-from ude_offboard.cli.analysis_commands import analyze_main, experiment_main, tune_main
-from ude_offboard.cli.campaign_commands import campaign_main
 from ude_offboard.cli.exit_codes import EXIT_FAILED, EXIT_LINK, EXIT_OK, EXIT_USAGE
-from ude_offboard.cli.flight_commands import demo_main, fly_main
-from ude_offboard.cli.identify_command import identify_main
-from ude_offboard.cli.log_commands import export_main, import_main, replay_main, report_main
 from ude_offboard.cli.parser import build_parser
 from ude_offboard.errors import ConfigError, LinkError, LogError
 
 __all__ = ["EXIT_FAILED", "EXIT_LINK", "EXIT_OK", "EXIT_USAGE", "main"]
 
-HANDLERS: dict[str, Callable] = {
-    "demo": demo_main,
-    "fly": fly_main,
-    "identify": identify_main,
-    "replay": replay_main,
-    "report": report_main,
-    "export": export_main,
-    "import": import_main,
-    "analyze": analyze_main,
-    "tune": tune_main,
-    "experiment": experiment_main,
-    "campaign": campaign_main,
+# command -> (module beside this one, its handler). A handler's module is imported when its
+# command runs: the analysis commands pull in scipy, the experiments and campaigns the
+# simulated vehicle, none of which `report` or `--help` needs (docs/design.md §7.2).
+HANDLERS: dict[str, tuple[str, str]] = {
+    "demo": ("flight_commands", "demo_main"),
+    "fly": ("flight_commands", "fly_main"),
+    "identify": ("identify_command", "identify_main"),
+    "replay": ("log_commands", "replay_main"),
+    "report": ("log_commands", "report_main"),
+    "export": ("log_commands", "export_main"),
+    "import": ("log_commands", "import_main"),
+    "analyze": ("analysis_commands", "analyze_main"),
+    "tune": ("analysis_commands", "tune_main"),
+    "experiment": ("analysis_commands", "experiment_main"),
+    "campaign": ("campaign_commands", "campaign_main"),
 }
 
-_parser = build_parser  # the parser, for tests and documentation tools
+
+def handler(command: str) -> Callable[[argparse.Namespace], int]:
+    """The function that runs `command`, its module imported now."""
+    module, name = HANDLERS[command]
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The parser with every command's arguments added, for tests and documentation tools."""
+    return build_parser(complete=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return HANDLERS[args.command](args)
+        return handler(args.command)(args)
     except ConfigError as e:
         print(f"ude-offboard: config error: {e}", file=sys.stderr)
         return EXIT_USAGE

@@ -6,15 +6,23 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ude_offboard.campaign.replay import replay_case
-from ude_offboard.campaign.results import format_summary, summary, write_figures, write_results
-from ude_offboard.campaign.run import run_campaign
-from ude_offboard.campaign.spec import load_campaign
-from ude_offboard.cli.display import Display
 from ude_offboard.cli.exit_codes import EXIT_FAILED, EXIT_OK
 
 
 def campaign_main(args: argparse.Namespace) -> int:
+    # Imported here: the parser imports this module for add_campaign_parser, and the campaign
+    # code (numpy batches, ray) is for this command only (cli/parser.py).
+    from ude_offboard.campaign.replay import replay_case
+    from ude_offboard.campaign.results import (
+        format_summary,
+        summary,
+        write_figures,
+        write_results,
+    )
+    from ude_offboard.campaign.run import run_campaign
+    from ude_offboard.campaign.spec import load_campaign
+    from ude_offboard.cli.display import Display
+
     spec = load_campaign(args.spec)
     out = Path(args.out) if args.out else Path("campaign_out") / spec.name
     display = Display.from_args(args)

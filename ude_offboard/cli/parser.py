@@ -1,28 +1,52 @@
 """The `ude-offboard` argument parser. Defaults come from where they are declared
-(flight/spec.py, flight/simulated.py, config.py), never a second copy here."""
+(flight/spec.py, flight/simulated.py, config.py), never a second copy here.
+
+A command's arguments are added when that command is parsed or its help printed (`Command`),
+each builder importing the modules that declare its defaults: those of `analyze`, `tune`,
+`identify` and `experiment` pull in scipy, so `ude-offboard --help` and `report` must not
+build them (docs/design.md §7.2)."""
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import Any
 
 from ude_offboard import __version__
-from ude_offboard.analysis.experiments import CASES
-from ude_offboard.cli.analysis_commands import (
-    ACTUATOR_COLUMNS,
-    ANALYZE_MARGIN_DEG,
-    ATTITUDE_COLUMNS,
-)
-from ude_offboard.cli.campaign_commands import add_campaign_parser
-from ude_offboard.config import DEFAULT_PRESET, DEFAULT_SCENARIO, KEY_FILE_ENV
-from ude_offboard.control.analysis import OUTPUTS as ANALYSIS_OUTPUTS
-from ude_offboard.control.params import CONTROLLERS
-from ude_offboard.control.tuning import GAIN_MARGIN_MIN_DB, PHASE_MARGIN_DEG
-from ude_offboard.flight.identify import DEFAULT_ALTITUDE_M as IDENTIFY_ALTITUDE_M
-from ude_offboard.flight.identify import MAX_OFFSET_M as IDENTIFY_MAX_OFFSET_M
-from ude_offboard.flight.simulated import DEMO_OUTPUT
-from ude_offboard.flight.spec import MISSIONS, ORIGINS, flight_default
-from ude_offboard.link.profiles import ARM_ORDERS, OUTPUTS, PROFILES
-from ude_offboard.log.ulog_import import ESTIMATES, ULOG_TOPICS
+
+
+class Command(argparse.ArgumentParser):
+    """A command's parser that adds its arguments on first use: before it parses (its own
+    `--help` included) or formats its help or usage."""
+
+    def __init__(self, *args: Any, add_arguments: Callable[[Command], None] | None = None,
+                 **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._pending: list[Callable[[Command], None]] = \
+            [add_arguments] if add_arguments else []
+
+    def defer(self, add_arguments: Callable[[Command], None]) -> None:
+        self._pending.append(add_arguments)
+
+    def complete(self) -> Command:
+        while self._pending:
+            self._pending.pop(0)(self)
+        return self
+
+    def parse_known_args(self, args: Sequence[str] | None = None,
+                         namespace: argparse.Namespace | None = None
+                         ) -> tuple[argparse.Namespace, list[str]]:
+        self.complete()
+        return super().parse_known_args(args, namespace)
+
+    def format_usage(self) -> str:
+        self.complete()
+        return super().format_usage()
+
+    def format_help(self) -> str:
+        self.complete()
+        return super().format_help()
 
 
 def _north_east(text: str) -> tuple[float, float]:
@@ -34,6 +58,11 @@ def _north_east(text: str) -> tuple[float, float]:
 
 
 def _flight_args(sp: argparse.ArgumentParser, default_output: str) -> None:
+    from ude_offboard.config import DEFAULT_PRESET, KEY_FILE_ENV
+    from ude_offboard.control.params import CONTROLLERS
+    from ude_offboard.flight.spec import MISSIONS, ORIGINS, flight_default
+    from ude_offboard.link.profiles import OUTPUTS
+
     sp.add_argument("--config", default=None,
                     help="vehicle + gains TOML, or a bundled config's name (default: mambo)")
     sp.add_argument("--preset", default=DEFAULT_PRESET,
@@ -75,24 +104,26 @@ JSON_COMMANDS = ("demo", "fly", "identify", "report", "analyze", "experiment")
 VERBOSE_COMMANDS = ("demo", "fly", "identify", "experiment")
 
 
-def _output_args(sub: argparse._SubParsersAction) -> None:
-    for name, sp in sub.choices.items():
-        if name in JSON_COMMANDS:
-            sp.add_argument("--json", action="store_true",
-                            help="print the result as one JSON object on stdout (with the "
-                            "package's version); other messages go to stderr")
-        g = sp.add_mutually_exclusive_group()
-        g.add_argument("-q", "--quiet", action="store_true",
-                       help="print only the result (table or JSON) and errors: no messages, "
-                       "no progress")
-        if name in VERBOSE_COMMANDS:
-            g.add_argument("-v", "--verbose", action="store_true",
-                           help="also print the flight's events and status lines (mission "
-                           "time, vehicle time beside it)")
+def _output_args(name: str, sp: argparse.ArgumentParser) -> None:
+    if name in JSON_COMMANDS:
+        sp.add_argument("--json", action="store_true",
+                        help="print the result as one JSON object on stdout (with the "
+                        "package's version); other messages go to stderr")
+    g = sp.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", action="store_true",
+                   help="print only the result (table or JSON) and errors: no messages, "
+                   "no progress")
+    if name in VERBOSE_COMMANDS:
+        g.add_argument("-v", "--verbose", action="store_true",
+                       help="also print the flight's events and status lines (mission "
+                       "time, vehicle time beside it)")
 
 
 def _link_args(sp: argparse.ArgumentParser) -> None:
     """The options of a flight over a real link (`fly`, `identify`)."""
+    from ude_offboard.flight.spec import flight_default
+    from ude_offboard.link.profiles import ARM_ORDERS, PROFILES
+
     timeout = flight_default("setup_timeout_s")
     sp.add_argument("--setup-timeout", type=float, default=timeout, metavar="S",
                     help=f"give up when the vehicle is not flying offboard after S s "
@@ -128,27 +159,30 @@ def _link_args(sp: argparse.ArgumentParser) -> None:
                         help=f"{what} (default {default:g})")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="ude-offboard",
-        description="UDE quaternion trajectory tracking from a MAVLink companion computer.",
-    )
-    p.add_argument("--version", action="version", version=f"ude-offboard {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+def _demo(d: Command) -> None:
+    from ude_offboard.config import DEFAULT_SCENARIO
+    from ude_offboard.flight.simulated import DEMO_OUTPUT
 
-    d = sub.add_parser("demo", help="fly the bundled simulated vehicle over loopback UDP")
     _flight_args(d, DEMO_OUTPUT)
     d.add_argument("--scenario", default=DEFAULT_SCENARIO,
                    help=f"scenario TOML or bundled name (default: {DEFAULT_SCENARIO})")
     d.add_argument("--seed", type=int, default=0, help="random seed of the simulation (default 0)")
     d.add_argument("--realtime", action="store_true", help="realtime clock instead of lockstep")
 
-    f = sub.add_parser("fly", help="fly a PX4/ArduPilot-like vehicle over MAVLink")
+
+def _fly(f: Command) -> None:
+    from ude_offboard.flight.spec import flight_default
+
     _flight_args(f, flight_default("output"))
     _link_args(f)
 
-    i = sub.add_parser("identify", help="identification flight: fit the flight stack's attitude "
-                       "loop (wn, zeta, delay per axis), telemetry rate, round trip, hover thrust")
+
+def _identify(i: Command) -> None:
+    from ude_offboard.config import DEFAULT_PRESET, KEY_FILE_ENV
+    from ude_offboard.flight.identify import DEFAULT_ALTITUDE_M as IDENTIFY_ALTITUDE_M
+    from ude_offboard.flight.identify import MAX_OFFSET_M as IDENTIFY_MAX_OFFSET_M
+    from ude_offboard.flight.spec import flight_default
+
     i.add_argument("--config", required=True,
                    help="vehicle + gains TOML (or a bundled config's name) to fly and, with "
                    "--write, to update")
@@ -173,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
                    f"default: ${KEY_FILE_ENV} if set)")
     _link_args(i)
 
-    r = sub.add_parser("replay", help="rerun the controller on a log, or resend it to a GCS")
+
+def _replay(r: Command) -> None:
     r.add_argument("log", help="MCAP flight log")
     g = r.add_mutually_exclusive_group(required=True)
     g.add_argument("--rerun", action="store_true",
@@ -181,7 +216,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--to", metavar="URL", help="resend the vehicle's frames to udpout:HOST:PORT")
     r.add_argument("--speed", type=float, default=1.0, help="resend pace (default 1.0)")
 
-    rp = sub.add_parser("report", help="Table II metrics of a flight log")
+
+def _report(rp: Command) -> None:
+    from ude_offboard.log.ulog_import import ESTIMATES
+
     rp.add_argument("log", help="MCAP flight log")
     rp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
                     help="mission-time window (s since the vehicle became armed in offboard; "
@@ -192,12 +230,16 @@ def build_parser() -> argparse.ArgumentParser:
                     "companion received (default) or PX4's onboard log, added by `import "
                     "FLIGHT.ulg --into LOG`")
 
-    ex = sub.add_parser("export", help="write a log's MAVLink frames as a .tlog (MAVProxy, QGC)")
+
+def _export(ex: Command) -> None:
     ex.add_argument("log", help="MCAP flight log")
     ex.add_argument("--tlog", required=True, metavar="OUT", help="the .tlog to write")
     ex.add_argument("--rx-only", action="store_true", help="only the vehicle's frames")
-    im = sub.add_parser("import", help="turn a .tlog into an MCAP log (raw and decoded topics), "
-                        "or add a PX4 onboard log (.ulg) to a flight's MCAP log")
+
+
+def _import(im: Command) -> None:
+    from ude_offboard.log.ulog_import import ULOG_TOPICS
+
     im.add_argument("source", metavar="FILE",
                     help="a .tlog to convert, or a PX4 ULog (.ulg) to add to --into")
     im.add_argument("--mcap", default=None, metavar="OUT",
@@ -210,9 +252,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="for a .ulg: the uORB topics to add, or 'all' (default "
                     f"{','.join(ULOG_TOPICS)})")
 
-    a = sub.add_parser("analyze", help="linearized closed-loop poles and phase margins",
-                       epilog=ACTUATOR_COLUMNS + "\n\n" + ATTITUDE_COLUMNS,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+
+def _analyze(a: Command) -> None:
+    from ude_offboard.cli.analysis_commands import (
+        ACTUATOR_COLUMNS,
+        ANALYZE_MARGIN_DEG,
+        ATTITUDE_COLUMNS,
+    )
+    from ude_offboard.config import DEFAULT_PRESET
+    from ude_offboard.control.analysis import OUTPUTS as ANALYSIS_OUTPUTS
+    from ude_offboard.control.tuning import GAIN_MARGIN_MIN_DB
+
+    a.epilog = ACTUATOR_COLUMNS + "\n\n" + ATTITUDE_COLUMNS
+    a.formatter_class = argparse.RawDescriptionHelpFormatter
     a.add_argument("config", nargs="?", default=None,
                    help="vehicle + gains TOML or a bundled name (default: mambo)")
     a.add_argument("--preset", default=DEFAULT_PRESET, help="gain preset")
@@ -227,8 +279,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"gain margin asked, both ways (default {GAIN_MARGIN_MIN_DB:g} for "
                    "attitude; actuator checks it only when given)")
 
-    t = sub.add_parser("tune", help="design gains for a vehicle and flight stack, print the "
-                       "design table, optionally write it as a preset")
+
+def _tune(t: Command) -> None:
+    from ude_offboard.config import DEFAULT_PRESET
+    from ude_offboard.control.analysis import OUTPUTS as ANALYSIS_OUTPUTS
+    from ude_offboard.control.tuning import GAIN_MARGIN_MIN_DB, PHASE_MARGIN_DEG
+
     t.add_argument("config", help="vehicle + gains TOML or a bundled name")
     t.add_argument("--output", choices=ANALYSIS_OUTPUTS, required=True,
                    help="the loop to design for: attitude (SET_ATTITUDE_TARGET: the position "
@@ -244,7 +300,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="add or replace [presets.PRESET] in CONFIG (its comments and other "
                    "presets kept), only when the design meets the margins")
 
-    e = sub.add_parser("experiment", help="the paper's Cases I-III against the simulated vehicle")
+
+def _experiment(e: Command) -> None:
+    from ude_offboard.analysis.experiments import CASES
+    from ude_offboard.flight.simulated import DEMO_OUTPUT
+    from ude_offboard.link.profiles import OUTPUTS
+
     e.add_argument("case", choices=CASES, help="which of the paper's experiments")
     e.add_argument("--noise", action="store_true",
                    help="IMU and position noise (seeded) and a one-sample sensor delay")
@@ -254,6 +315,42 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default="experiments_out", metavar="DIR",
                    help="logs, tables and figures (default: ./experiments_out)")
     e.add_argument("--plots", action="store_true", help="write the figures (needs matplotlib)")
+
+
+# (name, the one-line help of `ude-offboard --help`, the builder of its arguments)
+COMMANDS: tuple[tuple[str, str, Callable[[Command], None]], ...] = (
+    ("demo", "fly the bundled simulated vehicle over loopback UDP", _demo),
+    ("fly", "fly a PX4/ArduPilot-like vehicle over MAVLink", _fly),
+    ("identify", "identification flight: fit the flight stack's attitude loop (wn, zeta, "
+     "delay per axis), telemetry rate, round trip, hover thrust", _identify),
+    ("replay", "rerun the controller on a log, or resend it to a GCS", _replay),
+    ("report", "Table II metrics of a flight log", _report),
+    ("export", "write a log's MAVLink frames as a .tlog (MAVProxy, QGC)", _export),
+    ("import", "turn a .tlog into an MCAP log (raw and decoded topics), or add a PX4 onboard "
+     "log (.ulg) to a flight's MCAP log", _import),
+    ("analyze", "linearized closed-loop poles and phase margins", _analyze),
+    ("tune", "design gains for a vehicle and flight stack, print the design table, "
+     "optionally write it as a preset", _tune),
+    ("experiment", "the paper's Cases I-III against the simulated vehicle", _experiment),
+)
+
+
+def build_parser(complete: bool = False) -> argparse.ArgumentParser:
+    """The parser; each command's arguments are added on first use, or at once with
+    `complete` (for tests and documentation tools that read every command's actions)."""
+    from ude_offboard.cli.campaign_commands import add_campaign_parser
+
+    p = argparse.ArgumentParser(
+        prog="ude-offboard",
+        description="UDE quaternion trajectory tracking from a MAVLink companion computer.",
+    )
+    p.add_argument("--version", action="version", version=f"ude-offboard {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Command)
+    for name, text, add_arguments in COMMANDS:
+        sub.add_parser(name, help=text, add_arguments=add_arguments)
     add_campaign_parser(sub)
-    _output_args(sub)
+    for name, sp in sub.choices.items():
+        sp.defer(partial(_output_args, name))
+        if complete:
+            sp.complete()
     return p

@@ -40,6 +40,9 @@ path (nothing of the companion reads the measured attitude on this output):
         so poles but no margins.
 Per axis it is a single loop: the margins, reported at the tilt or thrust command, are the
 same wherever it is cut.
+Against the simulated PX4 vehicle's loop, measured (docs/design.md §3.8), this model is a few
+degrees conservative and hides no phase; `hand`, at its boundary, has about 11 deg there and
+tracks well by its high low-frequency gain k1 / T_xi (what control/tuning.py now maximizes).
 
 Gain margins (both outputs): the loops have three integrators at low frequency (phase -270
 deg), so they are conditionally stable; the closed loop changes stability only where a gain

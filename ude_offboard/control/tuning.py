@@ -9,22 +9,38 @@ unacceptable one. Gains are rounded to 4 significant digits before they are judg
 preset written is exactly the one checked.
 
 Families (why these):
-- Position law (12), per NED axis: its nominal closed loop (s + 1/T_xi)(s^2 + k2 s + k1) with
-  all three poles at -w: k1 = w^2, k2 = 2 w, T_xi = 1/w. One number per axis; the loop's
-  crossover then sits near the velocity gain k2 + 1/T_xi = 3 w. (A faster T_xi at the same w
-  raises that gain, and the crossover with it, for the same tracking poles.)
+- Position law (12), per NED axis: its nominal closed loop
+  (s + rho w)(s^2 + 2 zeta w s + w^2): k1 = w^2, k2 = 2 zeta w, T_xi = 1/(rho w), over a few
+  fixed shapes (zeta, rho) in POSITION_SHAPES. Per shape the highest w is searched; of the
+  shapes that meet everything the one with the highest k1 / T_xi is kept. Why: below the
+  crossover the loop has three integrators, L ~ (k1 / T_xi) / s^3, so k1 / T_xi is what sets
+  the error on a slow reference (the Lissajous at 0.25-0.5 rad/s) and how closely the
+  vehicle follows the estimate's slow drift; the margins are set near the crossover, by the
+  velocity gain k2 + 1/T_xi. All poles at -w (zeta = rho = 1, the only shape before) ties
+  the two together: on PX4 through its attitude loop it gave k1 / T_xi = 1.1 1/s^3 against
+  `hand`'s 10 (k1 = k2 = 3, T_xi 0.3: an integral pole at -3.3 beside a PD pair at
+  -1.5 +- 0.9j) and tracked 1.5-2x worse. A lighter PD pair (smaller k2 for the same k1)
+  lowers the crossover's gain, so w, and k1 / T_xi with it, can rise within the same
+  margins (docs/design.md §3.8 gives the flown figures). zeta >= 0.5: the nominal pair's
+  overshoot stays below 17 %.
 - Attitude law (31), `--output actuator` only: Table I's roll shape scaled by one factor,
   c1 : c2 : 1/T_q = 1 : 2 : 60 (the UDE filter fast, the nominal error dynamics of
   (19)-(28) slower). With the vehicle's inertia in the law the loop is the same on every body
   axis, so one factor serves roll, pitch and yaw. It is designed first, alone (the attitude
   loop with the position loop open), then the position law around it.
 - Reference model (14), critically damped: a_m1 = w_m^2, a_m2 = 2 w_m. Roll/pitch:
-  `--output attitude`: w_m = 2 x the flight stack's wn (a reference it can follow, whose
-  lag at the position crossover stays small), at most a quarter of the Nyquist frequency;
-  `--output actuator`: half the attitude loop's rate gain c2 + 1/T_q. Yaw is in no loop of
-  the companion's: w_m at most the flight stack's yaw wn (attitude) or half the rate gain
-  (actuator), and at most sqrt(torque_max_z / J_z): a 1 rad heading step then asks no
-  more than the yaw torque there is (the feed-forward J d omega_m of (31) starts at
+  `--output attitude`: the fastest the command can carry: at most a quarter of the Nyquist
+  frequency of the telemetry rate (the sampled (14) then still moves smoothly between the
+  ticks), and at most e rate_max / (2 tilt_max), so that a full tilt reversal
+  (-tilt_max -> +tilt_max; a critically damped step of size d peaks at omega_m = d w_m / e)
+  keeps omega_m within rate_max, past which the cascade refuses the command. On this output
+  (14) is pure lag inside the position loop (the flight stack closes the attitude loop;
+  nothing of the companion reads the attitude): -2 atan(w / w_m) at the crossover, 15 deg
+  at 3 rad/s with w_m = 22.8 (twice the flight stack's wn, the rule before), 4.4 deg at
+  77.6. `--output actuator`: half the attitude loop's rate gain c2 + 1/T_q. Yaw is in no
+  loop of the companion's: w_m at most the flight stack's yaw wn (attitude) or half the
+  rate gain (actuator), and at most sqrt(torque_max_z / J_z): a 1 rad heading step then
+  asks no more than the yaw torque there is (the feed-forward J d omega_m of (31) starts at
   J a_m1 x the step). The attitude-only pair (toss recovery) is the base preset's.
 
 Noise (the `[flight_stack]` estimator noise, control/analysis.py `noise_response`): the RMS
@@ -66,6 +82,10 @@ GAIN_MARGIN_MIN_DB = 6.0  # gain margin asked of every loop, both ways
 PHASE_MARGIN_DEG = 45.0  # default of `tune --margin-deg`
 TABLE_I_ROLL = (1.0, 2.0, 60.0)  # c1 : c2 : 1/T_q of Table I's roll axis, the attitude family
 POSITION_GRID = (0.05, 50.0)  # rad/s, the bandwidths w searched for the position law
+# (zeta, rho) of (12)'s nominal loop (s + rho w)(s^2 + 2 zeta w s + w^2), module docstring;
+# (1, 1) first: all poles at -w, kept where nothing else has a higher k1 / T_xi.
+POSITION_SHAPES = tuple((z, r) for z in (1.0, 0.5) for r in (1.0, 2.0, 4.0))
+REFERENCE_NYQUIST_FRACTION = 0.25  # --output attitude: w_m <= this x the Nyquist frequency
 ATTITUDE_GRID = (0.01, 100.0)  # the factors searched for the attitude family
 GRID_STEP = 1.25  # geometric grid step before bisection
 BISECTIONS = 10  # about 0.02 % of w at the end
@@ -104,9 +124,11 @@ def r4(x: float) -> float:
     return float(f"{x:.4g}")
 
 
-def position_gains(w: float) -> tuple[float, float, float]:
-    """(k1, k2, T_xi) with all poles of (s + 1/T_xi)(s^2 + k2 s + k1) at -w (rounded)."""
-    return r4(w * w), r4(2.0 * w), r4(1.0 / w)
+def position_gains(w: float, zeta: float = 1.0, rho: float = 1.0
+                   ) -> tuple[float, float, float]:
+    """(k1, k2, T_xi) placing (12)'s nominal poles (s + 1/T_xi)(s^2 + k2 s + k1) at
+    -rho w and w (-zeta +- j sqrt(1 - zeta^2)) (rounded); zeta = rho = 1: all at -w."""
+    return r4(w * w), r4(2.0 * zeta * w), r4(1.0 / (rho * w))
 
 
 def attitude_gains(f: float) -> tuple[float, float, float]:
@@ -150,6 +172,7 @@ class AxisDesign:
     noise: float  # RMS tilt (deg, x, y) or thrust (N, z) command from noise; nan: not checked
     noise_limit: float
     limited_by: str  # what fails just above the bandwidth found
+    shape: tuple[float, float] = (1.0, 1.0)  # position law: (zeta, rho) of POSITION_SHAPES
 
 
 @dataclass(frozen=True)
@@ -242,10 +265,13 @@ def _reference_model(base: ControllerParams, output: str,
     if output == "attitude":
         fs = require_flight_stack(base)
         nyquist = math.pi * fs.telemetry_rate_hz
-        w_rp = [min(2.0 * fs.attitude_wn_rad_s[j], 0.25 * nyquist) for j in (0, 1)]
+        tilt2 = 2.0 * math.radians(base.position.tilt_max_deg)  # a full tilt reversal
+        w_rp = [min(REFERENCE_NYQUIST_FRACTION * nyquist, math.e * v.rate_max_rad_s[j] / tilt2)
+                for j in (0, 1)]
         w_yaw = min(fs.attitude_wn_rad_s[2], yaw_torque)
-        note = (f"roll/pitch w_m = 2 x the flight stack's wn ({w_rp[0]:.3g}, {w_rp[1]:.3g} "
-                f"rad/s); yaw w_m = min(its yaw wn, sqrt(torque_max_z / J_z)) = {w_yaw:.3g}")
+        note = (f"roll/pitch w_m = min({REFERENCE_NYQUIST_FRACTION:g} x Nyquist, e rate_max / "
+                f"(2 tilt_max)) = {w_rp[0]:.3g}, {w_rp[1]:.3g} rad/s (pure lag in this loop); "
+                f"yaw w_m = min(its yaw wn, sqrt(torque_max_z / J_z)) = {w_yaw:.3g}")
     else:
         assert rate_gain is not None
         w_rp = [0.5 * rate_gain] * 2
@@ -262,25 +288,36 @@ def _reference_model(base: ControllerParams, output: str,
 
 def _design_position_axis(p: ControllerParams, output: str, i: int, pm: float, gm: float,
                           limit: float) -> AxisDesign:
-    """The highest w of the position family on NED axis i (the other axes as in `p`)."""
+    """On NED axis i (the other axes as in `p`): per shape of POSITION_SHAPES the highest w,
+    and of those the design with the highest k1 / T_xi (module docstring)."""
     axis = AXIS_NAMES[i]
 
-    def reasons(w: float) -> list[str]:
-        cand = _with_position(p, i, position_gains(w))
+    def reasons(w: float, shape: tuple[float, float]) -> list[str]:
+        cand = _with_position(p, i, position_gains(w, *shape))
         out = _failures(_axis_checks(cand, output, axis), pm, gm)
         if _noise(cand, i) > limit:
             out.append("noise")
         return out
 
-    w, above = highest(lambda w: not reasons(w), *POSITION_GRID)
-    why = "grid top" if math.isinf(above) else ", ".join(reasons(above)) or "-"
-    if w is None:  # nothing meets the limits: report the lowest bandwidth, and why
-        w, why = POSITION_GRID[0], "nothing meets: " + why
-    gains = position_gains(w)
+    best: tuple[float, float, tuple[float, float], str] | None = None  # (k1/T, w, shape, why)
+    first_why = ""
+    for shape in POSITION_SHAPES:
+        w, above = highest(lambda w, s=shape: not reasons(w, s), *POSITION_GRID)
+        why = "grid top" if math.isinf(above) else ", ".join(reasons(above, shape)) or "-"
+        first_why = first_why or why
+        if w is None:
+            continue
+        k1, _, t_xi = position_gains(w, *shape)
+        if best is None or k1 / t_xi > best[0]:
+            best = (k1 / t_xi, w, shape, why)
+    if best is None:  # nothing meets the limits: report the lowest bandwidth, and why
+        best = (math.nan, POSITION_GRID[0], POSITION_SHAPES[0], "nothing meets: " + first_why)
+    _, w, shape, why = best
+    gains = position_gains(w, *shape)
     q = _with_position(p, i, gains)
     checks = _axis_checks(q, output, axis)
     return AxisDesign(axis, w, gains, min(checks, key=lambda a: a.pm_deg), _noise(q, i),
-                      limit, why)
+                      limit, why, shape)
 
 
 def tune(base: ControllerParams, output: str = "attitude",
@@ -356,19 +393,22 @@ def format_tune(r: TuneResult) -> str:
             f"{'/'.join(f'{x:g}' for x in fs.velocity_noise_m_s)} m/s 1-sigma (white).")
     else:
         lines.append("Noise: not checked (the config has no [flight_stack]).")
-    lines += ["", f"{'loop':<9} {'w':>7} {'gains':<32} {'PM':>6} {'w_gc':>6} {'GM+':>6} "
+    lines += ["", f"{'loop':<9} {'w':>7} {'gains':<32} {'zeta':>6} {'rho':>4} {'PM':>6} "
+              f"{'w_gc':>6} {'GM+':>6} "
               f"{'GM-':>6} {'noise':>12}  limited by"]
     rows = ([r.attitude] if r.attitude is not None else []) + list(r.position)
     for d in rows:
         a = d.margins
         if d.axis == "attitude":
             g = f"c1 {d.gains[0]:.4g} c2 {d.gains[1]:.4g} T_q {d.gains[2]:.4g}"
+            shape = f"{'-':>6} {'-':>4}"
             noise = "-"
         else:
             g = f"k1 {d.gains[0]:.4g} k2 {d.gains[1]:.4g} T_xi {d.gains[2]:.4g}"
+            shape = f"{d.shape[0]:>6.3g} {d.shape[1]:>4.3g}"
             unit = "N" if d.axis == "z" else "deg"
             noise = "-" if math.isnan(d.noise) else f"{d.noise:.3g}/{d.noise_limit:.3g} {unit}"
-        lines.append(f"{d.axis:<9} {d.bandwidth:>7.4g} {g:<32} {_fmt(a.pm_deg):>6} "
+        lines.append(f"{d.axis:<9} {d.bandwidth:>7.4g} {g:<32} {shape} {_fmt(a.pm_deg):>6} "
                      f"{_fmt(a.crossover_rad_s, '.3g'):>6} {_fmt(a.gm_up_db):>6} "
                      f"{_fmt(a.gm_down_db):>6} {noise:>12}  {d.limited_by}")
     rm = p.reference_model
@@ -381,8 +421,11 @@ def format_tune(r: TuneResult) -> str:
         "",
         "loop: x, y, z the position law (12) per NED axis (x through pitch, y through roll, z",
         "  through the thrust); attitude: the attitude law (31), the same on roll, pitch, yaw",
-        "w: the bandwidth searched: x, y, z all poles of (12)'s nominal loop at -w (rad/s);",
-        "  attitude the factor on Table I's roll gains (c1 : c2 : 1/T_q = 1 : 2 : 60)",
+        "w: the bandwidth searched: x, y, z (12)'s nominal loop (s + rho w)(s^2 + 2 zeta w s",
+        "  + w^2) (rad/s); attitude the factor on Table I's roll gains (c1 : c2 : 1/T_q =",
+        "  1 : 2 : 60)",
+        "zeta, rho: the shape kept, of those searched, with the highest k1 / T_xi (the loop",
+        "  gain below the crossover)",
         "PM, w_gc: phase margin (deg) and its gain crossover (rad/s); GM+, GM-: how much the",
         "  loop gain may grow / shrink (dB) before instability; the worst model analyze checks",
         "noise: predicted RMS command from the estimator noise / the limit allowed",

@@ -36,6 +36,8 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import orjson
+
 NONFINITE_KEY = "nonfinite"
 HEADER_KEY = "header"
 
@@ -191,18 +193,34 @@ def _sanitize(obj: Mapping[str, Any], prefix: str, found: dict[str, Any]) -> dic
 
 
 _DUMPS = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+# orjson (a main dependency for this): the log's JSON records, ~100 numbers per control step
+# at 200 Hz, were a fifth of a lockstep flight's time with the standard encoder; orjson
+# writes the same compact JSON (shortest round-trip floats, insertion order) ~10x faster.
+# It writes a non-finite float as null rather than failing, so a record whose text has a
+# null is checked for one; what orjson refuses (ints beyond 64 bits, unusual types) goes
+# through the standard encoder, which is the reference.
+_ORJSON_OPTS = orjson.OPT_NON_STR_KEYS
+
+
+def _dumps(obj: Mapping[str, Any]) -> bytes:
+    try:
+        return orjson.dumps(obj, option=_ORJSON_OPTS)
+    except TypeError:  # orjson.JSONEncodeError
+        return _DUMPS(obj).encode()
 
 
 def encode_json(obj: Mapping[str, Any]) -> bytes:
     """Compact standard JSON of ``obj``; non-finite floats are moved to the "nonfinite" map."""
     try:
-        return _DUMPS(obj).encode()
-    except ValueError:
+        data = _dumps(obj)
+        if b"null" not in data or not _has_nonfinite(obj):
+            return data
+    except ValueError:  # the standard encoder (orjson refused a value) met a non-finite float
         pass
     found: dict[str, Any] = {}
     clean = _sanitize(obj, "", found)
     clean[NONFINITE_KEY] = found
-    return _DUMPS(clean).encode()
+    return _dumps(clean)
 
 
 _NONFINITE_VALUES = {"NaN": math.nan, "Infinity": math.inf, "-Infinity": -math.inf}

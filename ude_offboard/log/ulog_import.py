@@ -328,6 +328,16 @@ def import_ulog(ulog_path: str | os.PathLike[str], mcap_path: str | os.PathLike[
     def log_time(t_us: int) -> int:
         return max(t_us * 1000 + offset_ns, 0)
 
+    # Each schema once per file, keyed by (name, data) as log/writer.py keys them: the
+    # carried-over channels of one type share one (rx and tx mavlink.HEARTBEAT, both poses),
+    # and so do /px4/pose with /pose/actual and two instances of one uORB topic (§6).
+    schema_ids: dict[tuple[str, bytes], int] = {}
+
+    def schema_id(name: str, data: bytes) -> int:
+        if (name, data) not in schema_ids:
+            schema_ids[(name, data)] = w.register_schema(name, "jsonschema", data)
+        return schema_ids[(name, data)]
+
     tmp = f"{target}.import.tmp"
     try:
         f = open(tmp, "wb")
@@ -354,15 +364,14 @@ def import_ulog(ulog_path: str | os.PathLike[str], mcap_path: str | os.PathLike[
             for topic, info in contents.channels.items():
                 if topic.startswith(ULOG_TOPIC_PREFIX):
                     continue  # an earlier import: replaced
-                schema_id = 0
+                sid = 0
                 if info.schema_encoding == "jsonschema" and info.schema is not None:
-                    schema_id = w.register_schema(info.schema_name, "jsonschema",
-                                                  schemas.schema_bytes(info.schema))
+                    sid = schema_id(info.schema_name, schemas.schema_bytes(info.schema))
                 elif info.schema_name:
                     raise LogError(f"{contents.path}: channel {topic} has a "
                                    f"{info.schema_encoding!r} schema this tool cannot carry "
                                    "over (not a log ude-offboard wrote)", path=contents.path)
-                channel = w.register_channel(topic, info.message_encoding, schema_id,
+                channel = w.register_channel(topic, info.message_encoding, sid,
                                              dict(info.metadata))
                 for m in contents.messages(topic):
                     records.append((m.log_time_ns, order, channel, m.sequence,
@@ -370,9 +379,8 @@ def import_ulog(ulog_path: str | os.PathLike[str], mcap_path: str | os.PathLike[
                     order += 1
             for t in ulog.topics:
                 name = topic_name(t.name, t.multi_id)
-                schema_id = w.register_schema(f"px4.{t.name}", "jsonschema",
-                                              schemas.schema_bytes(topic_schema(t)))
-                channel = w.register_channel(name, "json", schema_id,
+                sid = schema_id(f"px4.{t.name}", schemas.schema_bytes(topic_schema(t)))
+                channel = w.register_channel(name, "json", sid,
                                              {"source": "ulog", "ulog_topic": t.name,
                                               "multi_id": str(t.multi_id)})
                 for seq, (t_us, row) in enumerate(zip(t.timestamps_us.tolist(), topic_rows(t),
@@ -382,9 +390,9 @@ def import_ulog(ulog_path: str | os.PathLike[str], mcap_path: str | os.PathLike[
                     order += 1
                 counts[name] = len(t)
             if poses:
-                schema_id = w.register_schema("foxglove.PoseInFrame", "jsonschema",
-                                              schemas.schema_bytes(foxglove.POSE_IN_FRAME_SCHEMA))
-                channel = w.register_channel(PX4_POSE_TOPIC, "json", schema_id,
+                sid = schema_id("foxglove.PoseInFrame",
+                                schemas.schema_bytes(foxglove.POSE_IN_FRAME_SCHEMA))
+                channel = w.register_channel(PX4_POSE_TOPIC, "json", sid,
                                              {"source": "ulog: vehicle_local_position + "
                                                         "vehicle_attitude"})
                 for seq, (t_us, pos, q) in enumerate(poses):

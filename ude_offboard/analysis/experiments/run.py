@@ -21,7 +21,7 @@ from ude_offboard.analysis.experiments.metrics import (
 from ude_offboard.analysis.experiments.tables import ExperimentResult
 from ude_offboard.config import DEFAULT_PRESET, bundled_params
 from ude_offboard.flight.simulated import Scenario, fly_simulated, scenario
-from ude_offboard.log import read_log
+from ude_offboard.log import STATE_TOPIC, read_log
 
 EXPERIMENT_PRESET = DEFAULT_PRESET  # both controllers, the same preset (Case III)
 
@@ -77,7 +77,7 @@ def run_experiment(case: str, out_dir: str | Path, seed: int = 0, output: str = 
                            extra_metadata={"experiment": {"case": case, "flight": fd.name,
                                                           "noise": noise}})
         wall = time.monotonic() - t0
-        records = read_log(str(log)).state_records()
+        records = read_log(str(log), topics=[STATE_TOPIC]).state_records()
         unanswered = unanswered_ticks(records)
         res.flights[fd.name] = {"log": str(log), "scenario": fd.scenario,
                                 "controller": fd.controller, "completed": fr.completed,
