@@ -77,7 +77,7 @@ def test_attitude_design_for_px4_places_the_shape_kept_and_beats_all_poles_at_w(
     # the family's point: more low-frequency gain than all poles at -w, at the same margins
     base = load_params(PX4, preset="hand")
     monkeypatch.setattr(tuning, "POSITION_SHAPES", ((1.0, 1.0),))
-    single = tune(base, "attitude", 45.0)
+    single = tune.__wrapped__(base, "attitude", 45.0)  # past the cache: another family
     assert single.ok
     assert _low_frequency_gain(x) > 1.5 * _low_frequency_gain(single.position[0])
 

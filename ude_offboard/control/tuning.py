@@ -53,6 +53,7 @@ Limits (tilt_max, thrust range, init) come from the base preset.
 
 from __future__ import annotations
 
+import functools
 import math
 import textwrap
 from collections.abc import Callable
@@ -320,6 +321,9 @@ def _design_position_axis(p: ControllerParams, output: str, i: int, pm: float, g
                       limit, why, shape)
 
 
+# A design is a pure function of its (frozen, hashable) inputs and costs seconds of CPU:
+# the same request in one process (tune, then analyze of it; a test module) is answered once.
+@functools.lru_cache(maxsize=16)
 def tune(base: ControllerParams, output: str = "attitude",
          pm_min_deg: float = PHASE_MARGIN_DEG, gm_min_db: float = GAIN_MARGIN_MIN_DB,
          preset: str | None = None) -> TuneResult:
