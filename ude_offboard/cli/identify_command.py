@@ -43,7 +43,7 @@ def identify_main(args: argparse.Namespace) -> int:
         signal.signal(sig, on_signal)
     clock = SessionClock.VEHICLE if args.vehicle_clock else SessionClock.WALL
     display = Display.from_args(args)
-    display.message(f"identify: hover at {spec.altitude_m or 1.5:g} m, doublets of "
+    display.message(f"identify: hover at {spec.altitude_m:g} m, doublets of "
                     f"+-{spec.identify_amplitude_deg:g} deg roll/pitch, logging to {spec.log_path}")
     t0 = time.monotonic()
     with display.bars() as bars:
