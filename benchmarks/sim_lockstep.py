@@ -9,7 +9,9 @@ runner and the tests use it) or in its own process (the `sim-vehicle` CLI).
     python benchmarks/sim_lockstep.py [--seconds S] [--scenario NAME ...]
 
 Prints simulated seconds per wall second per configuration, the median of --repeat runs
-(target: >= 20). The machine's other load shows directly in the figures.
+(target: >= 20), and for the vehicle in this process the CPU time its thread spends per
+control tick (time.thread_time in the thread: its work and its system calls, not the wait).
+The machine's other load shows directly in the figures.
 """
 
 from __future__ import annotations
@@ -74,15 +76,31 @@ def _socket() -> socket.socket:
     return s
 
 
-def bench_inprocess(scenario: Path, sim_seconds: float) -> tuple[float, float]:
+class _TimedVehicle(SimVehicle):
+    """A SimVehicle that notes its thread's CPU time over its whole run."""
+
+    cpu_s = 0.0
+
+    def _run(self) -> None:
+        t0 = time.thread_time()
+        try:
+            super()._run()
+        finally:
+            self.cpu_s = time.thread_time() - t0
+
+
+def bench_inprocess(scenario: Path, sim_seconds: float) -> tuple[float, float, float | None]:
+    """(sim s, wall s, the vehicle thread's CPU s per tick)."""
     with _socket() as sock:
         port = sock.getsockname()[1]
-        with SimVehicle(f"udpout:127.0.0.1:{port}", scenario=scenario, lockstep=True,
-                        lockstep_timeout_s=1.0):
-            return run_companion(sock, sim_seconds)
+        sim = _TimedVehicle(f"udpout:127.0.0.1:{port}", scenario=scenario, lockstep=True,
+                            lockstep_timeout_s=1.0)
+        with sim:
+            sim_s, wall_s = run_companion(sock, sim_seconds)
+        return sim_s, wall_s, sim.cpu_s / max(1, sim.counters()["ticks"])
 
 
-def bench_subprocess(scenario: Path, sim_seconds: float) -> tuple[float, float]:
+def bench_subprocess(scenario: Path, sim_seconds: float) -> tuple[float, float, float | None]:
     with _socket() as sock:
         port = sock.getsockname()[1]
         proc = subprocess.Popen(
@@ -90,7 +108,7 @@ def bench_subprocess(scenario: Path, sim_seconds: float) -> tuple[float, float]:
              "--scenario", str(scenario), "--lockstep", "--lockstep-timeout", "1.0",
              "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
         try:
-            return run_companion(sock, sim_seconds)
+            return (*run_companion(sock, sim_seconds), None)
         finally:
             proc.terminate()
             try:
@@ -115,11 +133,13 @@ def main(argv: list[str] | None = None) -> int:
         for where, fn in (("in-process", bench_inprocess), ("subprocess", bench_subprocess)):
             runs = sorted((fn(path, args.seconds) for _ in range(max(1, args.repeat))),
                           key=lambda r: r[0] / r[1])
-            sim_s, wall_s = runs[len(runs) // 2]
-            rows.append((name, where, sim_s, wall_s, sim_s / wall_s))
-    print(f"{'scenario':<12} {'vehicle':<11} {'sim s':>7} {'wall s':>7} {'sim s/wall s':>13}")
-    for name, where, sim_s, wall_s, ratio in rows:
-        print(f"{name:<12} {where:<11} {sim_s:7.2f} {wall_s:7.2f} {ratio:13.1f}")
+            sim_s, wall_s, cpu = runs[len(runs) // 2]
+            rows.append((name, where, sim_s, wall_s, sim_s / wall_s, cpu))
+    print(f"{'scenario':<12} {'vehicle':<11} {'sim s':>7} {'wall s':>7} {'sim s/wall s':>13} "
+          f"{'vehicle us/tick':>16}")
+    for name, where, sim_s, wall_s, ratio, cpu in rows:
+        us = "-" if cpu is None else f"{cpu * 1e6:.0f}"
+        print(f"{name:<12} {where:<11} {sim_s:7.2f} {wall_s:7.2f} {ratio:13.1f} {us:>16}")
     worst = min(r[4] for r in rows)
     print(f"lockstep, 200 Hz control, 1 kHz physics; target >= {TARGET:.0f}: "
           f"{'met' if worst >= TARGET else 'NOT met'} (worst {worst:.1f})")

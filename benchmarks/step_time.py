@@ -2,7 +2,7 @@
 
     python benchmarks/step_time.py [--calls 20000] [--config configs/mambo.toml]
 
-The 200 Hz loop has 5 ms per step; the target is <= 25 us per cascade step on CPython 3.11.
+The 200 Hz loop has 5 ms per step; the target is <= 17 us per cascade step on CPython 3.11.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def main() -> None:
         rows.append((controller, "position (Lissajous)", measure(ctrl, refs, meas, args.calls)))
         ctrl = Cascade(params)
         rows.append((controller, "attitude-only", measure(ctrl, att_refs, meas, args.calls)))
-    print(f"cascade step time, median of {args.calls} calls (target <= 25 us)")
+    print(f"cascade step time, median of {args.calls} calls (target <= 17 us)")
     print(f"{'controller':<11} {'mode':<22} {'us/step':>8}")
     for controller, mode, us in rows:
         print(f"{controller:<11} {mode:<22} {us:8.1f}")

@@ -44,6 +44,7 @@ from sim_vehicle.autopilot_base import (
     LANDED_IN_AIR,
     LANDED_LANDING,
     LANDED_ON_GROUND,
+    SETPOINT_ACCEPTED,
     SEV_CRITICAL,
     SEV_INFO,
     SEV_WARNING,
@@ -247,11 +248,11 @@ class CopterAutopilot:
         self.setpoints_accepted += 1
         if self.mode not in GUIDED_MODES:
             self.setpoints_outside_guided += 1
-            return SetpointResult(True)
+            return SETPOINT_ACCEPTED
         use_thrust = bool(int(self.params["GUID_OPTIONS"]) & GUID_THRUST_AS_THRUST)
         if self.sp_use_thrust and not use_thrust:
             self._z_target = None
-        q_sp = tuple(float(c) for c in q)
+        q_sp = tuple(map(float, q))
         self.sp_q = qm.normalize(q_sp) if use_att else None  # type: ignore[arg-type]
         self.sp_rates = rr
         self.sp_use_thrust = use_thrust
@@ -259,7 +260,7 @@ class CopterAutopilot:
         self.sp_type_mask = type_mask
         self.sp_t = t_s
         self._holding = False
-        return SetpointResult(True)
+        return SETPOINT_ACCEPTED
 
     def on_position_target(self, t_s: float, frame: int, type_mask: int, pos: tuple,
                            vel: tuple, acc: tuple, yaw: float, yaw_rate: float) -> SetpointResult:

@@ -50,6 +50,7 @@ from sim_vehicle.autopilot_base import (
     LANDED_LANDING,
     LANDED_ON_GROUND,
     LANDED_TAKEOFF,
+    SETPOINT_ACCEPTED,
     SEV_CRITICAL,
     SEV_INFO,
     TEMPORARILY_REJECTED,
@@ -297,8 +298,9 @@ class Autopilot:
             fault = quaternion_fault(q)
             if fault:
                 return self._reject(fault)
-        rr = [0.0 if type_mask & bit else float(rates[i])
-              for i, bit in enumerate((TM_ROLL_RATE, TM_PITCH_RATE, TM_YAW_RATE))]
+        rr = (0.0 if type_mask & TM_ROLL_RATE else float(rates[0]),
+              0.0 if type_mask & TM_PITCH_RATE else float(rates[1]),
+              0.0 if type_mask & TM_YAW_RATE else float(rates[2]))
         fault = rates_fault(rr)
         if fault:
             return self._reject(fault)
@@ -319,16 +321,16 @@ class Autopilot:
                 thrust_norm = thrust
         if use_att:
             self.sp_kind = "attitude"
-            self.sp_q = qm.normalize(tuple(float(c) for c in q))  # type: ignore[arg-type]
+            self.sp_q = qm.normalize(tuple(map(float, q)))  # type: ignore[arg-type]
         else:
             self.sp_kind = "rates"
-        self.sp_rates = (rr[0], rr[1], rr[2])
+        self.sp_rates = rr
         self.sp_thrust_norm = thrust_norm
         self.sp_type_mask = type_mask
         if use_att and use_rates and self.params["SIM_OF_RATES"] == RATES_SEPARATE:
             self.rate_race.published(self.params["SIM_OF_RATE_SHR"])
         self._note_setpoint(t_s)
-        return SetpointResult(True)
+        return SETPOINT_ACCEPTED
 
     def _offboard_rates(self, q: Quat, att_rate_sp: Vec3) -> tuple[Vec3, Vec3]:
         """Rate setpoint and feed-forward rates of an attitude setpoint (flight_stack.py)."""
@@ -348,7 +350,7 @@ class Autopilot:
         self.sp_kind = "actuator"
         self.sp_controls = c  # type: ignore[assignment]
         self._note_setpoint(t_s)
-        return SetpointResult(True)
+        return SETPOINT_ACCEPTED
 
     def on_position_target(self, t_s: float, frame: int, type_mask: int, pos: tuple,
                            vel: tuple, acc: tuple, yaw: float, yaw_rate: float) -> SetpointResult:
@@ -364,7 +366,7 @@ class Autopilot:
         self.sp_position = target
         self.sp_type_mask = TM_ROLL_RATE | TM_PITCH_RATE | TM_YAW_RATE  # ATTITUDE_TARGET's
         self._note_setpoint(t_s)
-        return SetpointResult(True)
+        return SETPOINT_ACCEPTED
 
     def arm(self, t_s: float, arm: bool, force: bool = False) -> int:
         if arm:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from operator import mul
 
 from ude_offboard.control.vec import Vec3
 
@@ -46,7 +47,7 @@ def quaternion_fault(q) -> str:
     """Why `q` (w, x, y, z) is no attitude setpoint, or "" if it is one."""
     if not finite(q):
         return "non-finite quaternion"
-    n = math.sqrt(sum(c * c for c in q))
+    n = math.sqrt(sum(map(mul, q, q)))
     if abs(n - 1.0) > QUAT_NORM_TOL:
         return f"quaternion norm {n:.4g}"
     return ""
@@ -56,15 +57,18 @@ def rates_fault(rates) -> str:
     """Why body `rates` (rad/s, the used axes) are no setpoint, or "" if they are one."""
     if not finite(rates):
         return "non-finite body rate"
-    if any(abs(r) > RATE_ABS_MAX for r in rates):
+    if max(map(abs, rates), default=0.0) > RATE_ABS_MAX:
         return "body rate out of range"
     return ""
 
 
-@dataclass
+@dataclass(frozen=True)
 class SetpointResult:
     accepted: bool
     reason: str = ""
+
+
+SETPOINT_ACCEPTED = SetpointResult(True)
 
 
 @dataclass

@@ -5,7 +5,9 @@ take in datagrams, advance one control period (the physics sub-steps inside the 
 
 - `Realtime`: one period per period of wall time; a loop that falls 0.25 s behind starts
   again from now (counted in `overruns`) instead of racing to catch up.
-- `Lockstep`: after a tick's telemetry, wait for the next accepted setpoint, then advance;
+- `Lockstep`: after a tick's telemetry, wait for the next accepted setpoint (or a command
+  that hands the flying to the autopilot, a LAND: the endpoint's `setpoint_arrived`), then
+  advance;
   after `timeout_s` of wall time without one, advance anyway (counted in
   `lockstep_timeouts`), so a dead companion still trips the offboard-loss failsafe. A tick
   whose telemetry had no ATTITUDE_QUATERNION (its rate lowered by SET_MESSAGE_INTERVAL)
@@ -83,16 +85,19 @@ class Lockstep:
     free_tick_s: float = 0.0
 
     def run(self, v: Ticker) -> None:
-        while not v.stopping():
-            if not v.begin_tick():
-                v.receive(self.free_tick_s, stop_at_setpoint=True)  # take what came, move on
-                v.end_tick()
+        stopping, begin_tick, receive, arrived, end_tick = (
+            v.stopping, v.begin_tick, v.receive, v.setpoint_arrived, v.end_tick)
+        monotonic = time.monotonic
+        while not stopping():
+            if not begin_tick():
+                receive(self.free_tick_s, True)  # take what came, move on
+                end_tick()
                 continue
-            deadline = time.monotonic() + self.timeout_s
-            while not v.setpoint_arrived() and not v.stopping():
-                remaining = deadline - time.monotonic()
+            deadline = monotonic() + self.timeout_s
+            while not arrived() and not stopping():
+                remaining = deadline - monotonic()
                 if remaining <= 0.0:
                     v.count("lockstep_timeouts")
                     break
-                v.receive(remaining, stop_at_setpoint=True)
-            v.end_tick()
+                receive(remaining, True)  # up to the datagram that holds the setpoint
+            end_tick()

@@ -146,6 +146,7 @@ class Wind:
             speed = math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
             self._axis = (m[0] / speed, m[1] / speed, m[2] / speed)
             self._k_jet = -0.5 / (params.jet_width_m * params.jet_width_m)
+            self._jet_point = params.jet_axis_point_ned_m
         if self.gusty:
             n0, n1, n2 = self._normals()
             self.gust = (self._std[0] * n0, self._std[1] * n1, self._std[2] * n2)
@@ -171,10 +172,11 @@ class Wind:
         m = self._mean
         if not self.jet:
             return m
-        c, u = self.params.jet_axis_point_ned_m, self._axis
+        c, u = self._jet_point, self._axis
         dx, dy, dz = x - c[0], y - c[1], z - c[2]
         along = dx * u[0] + dy * u[1] + dz * u[2]
-        k = math.exp(self._k_jet * max(0.0, dx * dx + dy * dy + dz * dz - along * along))
+        d2 = dx * dx + dy * dy + dz * dz - along * along  # squared distance from the axis
+        k = math.exp(self._k_jet * (d2 if d2 > 0.0 else 0.0))
         return (k * m[0], k * m[1], k * m[2])
 
     def at(self, x: float, y: float, z: float) -> Vec3:
@@ -187,11 +189,27 @@ class Wind:
         """Advance the gusts by h seconds."""
         if not self.gusty:
             return
+        self.advance_gusts(h, 1)
+        self._set_velocity()
+
+    def advance_gusts(self, h: float, n: int) -> list[Vec3]:
+        """Advance the gusts by n steps of h seconds; the gust after each step (what the
+        plant's n physics sub-steps of a control period see, drawn in one call)."""
         if h != self._h:
             self._h = h
             self._a, self._b = gust_coefficients(h, self.params.gust_time_constant_s)
-        self.gust = gust_step(self.gust, self._std, self._a, self._b, self._normals())
-        self._set_velocity()
+        a, b, std = self._a, self._b, self._std
+        z, i, g = self._noise, self._i, self.gust
+        out = []
+        for _ in range(n):
+            if i + 3 > len(z):
+                z = self._noise = self._rng.standard_normal(self._BATCH).tolist()
+                i = 0
+            g = gust_step(g, std, a, b, (z[i], z[i + 1], z[i + 2]))
+            i += 3
+            out.append(g)
+        self._i, self.gust = i, g
+        return out
 
     def force(self, vx: float, vy: float, vz: float) -> Vec3:
         """Drag force (NED, N) at body velocity v in the current wind."""

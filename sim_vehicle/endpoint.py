@@ -298,18 +298,25 @@ class SimVehicle:
 
     def begin_tick(self) -> bool:
         with self._lock:
-            due = self._streams.due(self.t_us)
+            t_us = self.t_us
+            due = self._streams.due(t_us)
+            message, send = self._telemetry.message, self._send
             for mid in due:
-                self._send_tick_message(mid)
+                msg = message(mid, t_us)
+                if msg is not None:
+                    send(msg)
             self._flush()
             self._setpoints.advanced = False
             # Armed in an AUTO mode (landing, loiter, RTL) the autopilot flies itself, and
             # disarmed after having been armed (a flight, a toss) nobody flies: no setpoint
             # is due, so lockstep does not wait for one (docs/design.md §10).
-            a = self.autopilot
-            self._was_armed = self._was_armed or a.armed
-            flies_itself = a.flies_itself or (self._was_armed and not a.armed)
+            self._was_armed = self._was_armed or self.autopilot.armed
+            flies_itself = self._flies_itself()
         return ATTITUDE_QUATERNION in due and not flies_itself
+
+    def _flies_itself(self) -> bool:
+        a = self.autopilot
+        return a.flies_itself or (self._was_armed and not a.armed)
 
     def receive(self, timeout_s: float, stop_at_setpoint: bool) -> None:
         for data, addr in self._transport.receive(timeout_s):
@@ -317,11 +324,14 @@ class SimVehicle:
                 return
             with self._lock:
                 self.handle_datagram(data, addr)
-                if stop_at_setpoint and self._setpoints.advanced:
+                if stop_at_setpoint and self.setpoint_arrived():
                     return
 
     def setpoint_arrived(self) -> bool:
-        return self._setpoints.advanced
+        """The tick is answered: a setpoint that advances it, or a command that handed the
+        flying to the autopilot (the companion's LAND at the end of a flight answers the tick
+        in place of its setpoint; waiting on for one would only run out the timeout)."""
+        return self._setpoints.advanced or self._flies_itself()
 
     def end_tick(self) -> None:
         with self._lock:
@@ -386,15 +396,20 @@ class SimVehicle:
 
     def _flush_events(self) -> None:
         """The autopilot's events since the last flush, as STATUSTEXT."""
-        for severity, text in self.autopilot.events.drain():
-            self._send(statustext(severity, text))
+        events = self.autopilot.events
+        if events.items:
+            for severity, text in events.drain():
+                self._send(statustext(severity, text))
 
     # The per-tick messages as the tick builds them (tests compare these with the wire).
+    # Telemetry refills one message object per id: pack the answer before the next tick.
     def _attitude_quaternion(self) -> mavlink2.MAVLink_message:
-        return self._telemetry.attitude_quaternion(self.t_us)
+        with self._lock:
+            return self._telemetry.attitude_quaternion(self.t_us)
 
     def _local_position(self) -> mavlink2.MAVLink_message:
-        return self._telemetry.local_position(self.t_us)
+        with self._lock:
+            return self._telemetry.local_position(self.t_us)
 
     def _make_snapshot(self) -> VehicleSnapshot:
         a = self.autopilot

@@ -124,29 +124,22 @@ class AttitudeControl:
         the interface PX4's loops share (their allocator feedback); unused here."""
         prev = self._prev_ff
         self._prev_ff = rate_ff
-        if prev is None or dt_s <= 0.0:
-            dff = ZERO3
-        else:
-            lim = 200.0
-            dff = tuple(clamp((rate_ff[i] - prev[i]) / dt_s, -lim, lim) for i in range(3))
-        rate_sp = tuple(clamp(rate_sp[i], -self.rate_max[i], self.rate_max[i])
-                        for i in range(3))
-        j = self.j
-        e = (rate_sp[0] - omega[0], rate_sp[1] - omega[1], rate_sp[2] - omega[2])
-        jw = (j[0] * omega[0], j[1] * omega[1], j[2] * omega[2])
-        gyro = cross(omega, jw)
+        ff = prev is not None and dt_s > 0.0
+        j, k_rate, rate_max, torque_max = self.j, self.k_rate, self.rate_max, self.torque_max
+        gyro = cross(omega, (j[0] * omega[0], j[1] * omega[1], j[2] * omega[2]))
         ii = list(self.integral)
-        out = []
+        out = [0.0, 0.0, 0.0]
         for i in range(3):
-            t = j[i] * (self.k_rate[i] * e[i] + ii[i] + dff[i]) + gyro[i]
-            tc = clamp(t, -self.torque_max[i], self.torque_max[i])
-            out.append(tc)
+            dff = clamp((rate_ff[i] - prev[i]) / dt_s, -200.0, 200.0) if ff else 0.0  # type: ignore[index]
+            e = clamp(rate_sp[i], -rate_max[i], rate_max[i]) - omega[i]
+            t = j[i] * (k_rate[i] * e + ii[i] + dff) + gyro[i]
+            tc = out[i] = clamp(t, -torque_max[i], torque_max[i])
             # Integrate only while unsaturated in the error's direction, and less at large
             # errors (PX4's i_factor), so a big slew does not wind the integral up.
-            if integrate and (tc == t or (t > tc) != (e[i] > 0.0)):
-                f = max(0.0, 1.0 - (e[i] / 1.0) ** 2)
-                lim = 2.0 * self.k_rate[i]
-                ii[i] = clamp(ii[i] + f * self.k_i * e[i] * dt_s, -lim, lim)
+            if integrate and (tc == t or (t > tc) != (e > 0.0)):
+                f = max(0.0, 1.0 - (e / 1.0) ** 2)
+                lim = 2.0 * k_rate[i]
+                ii[i] = clamp(ii[i] + f * self.k_i * e * dt_s, -lim, lim)
         self.integral = (ii[0], ii[1], ii[2])
         return (out[0], out[1], out[2])
 

@@ -92,6 +92,7 @@ class Plant:
         hover = 0.25 * self.hover_thrust_n
         self.motors = Motors(v, (hover,) * 4 if ini.motors_at_hover else (0.0,) * 4)
         self.physics_dt_s = sc.physics_dt_s
+        self._split_dt_s, self._split = -1.0, (1, 0.0)  # the last `_substeps`
         # With release_after = "armed_offboard" the hand waits (release time unknown) until
         # start_release_clock() is called, when the vehicle is armed in OFFBOARD.
         self.awaiting_release_trigger = ini.release_after == "armed_offboard"
@@ -200,26 +201,28 @@ class Plant:
         if not dt_s > 0.0 or not math.isfinite(dt_s):
             raise ValueError(f"dt_s: expected a finite number > 0, found {dt_s!r}")
         self._cmd = cmd
-        ratio = dt_s / self.physics_dt_s
-        n = round(ratio)
-        if abs(ratio - n) > 1e-9 * ratio:
-            n = math.ceil(ratio)
-        n = max(1, n)
-        h = dt_s / n
+        n, h = self._substeps(dt_s)
         t0 = self._t_ns * 1e-9
         body = self.body
+        advance = body.advance
         motors = self.motors
         wind = self.wind
-        gusty = wind.gusty
         jet = wind.jet
+        mean_at = wind.mean_at
         c_lin, c_quad = wind.drag_linear_n_s_m, wind.drag_quadratic_n_s2_m2
         w = wind.velocity_ned_m_s
+        # The gusts the sub-steps see, drawn all at once (they do not depend on the state).
+        gusts = wind.advance_gusts(h, n) if wind.gusty else None
+        varying = gusts is not None or jet  # else the wind is the same throughout
+        if varying:
+            m, g = wind.params.mean_ned_m_s, wind.gust
         inj = self.injections
         a, k = self.mixer.a, self.mixer.k
         rc = self.mass.com_offset_frd_m
         rcx, rcy = rc[0], rc[1]
         has_inj = bool(inj.items)
         kw = self.scenario.angular_drag_n_m_s
+        held = self.held
         lag = motors.alpha(h)
         t1, t2, t3, t4 = motors.thrusts_n
         c1, c2, c3, c4 = cmd
@@ -235,13 +238,14 @@ class Plant:
             t3 += lag * (c3 - t3)
             t4 += lag * (c4 - t4)
             thrust = t1 + t2 + t3 + t4
-            # d_xi: drag on the air-relative velocity.
+            # d_xi: drag on the air-relative velocity; the wind at the body's position.
             s = body.flat
-            if gusty:
-                wind.update(h)
-                w = wind.velocity_ned_m_s
-            if jet:
-                w = wind.at(s[0], s[1], s[2])
+            if varying:
+                if gusts is not None:
+                    g = gusts[i]
+                if jet:
+                    m = mean_at(s[0], s[1], s[2])
+                w = (m[0] + g[0], m[1] + g[1], m[2] + g[2])
             rx, ry, rz = s[3] - w[0], s[4] - w[1], s[5] - w[2]
             kd = -(c_lin + c_quad * sqrt(rx * rx + ry * ry + rz * rz))
             fx, fy, fz = kd * rx, kd * ry, kd * rz
@@ -260,12 +264,14 @@ class Plant:
             ty = a * (t1 - t2 + t3 - t4) + dy + iy
             tz = k * (t1 + t2 - t3 - t4) + iz
             body.t_s = t
-            if self.held:
+            if held:
                 if t + 0.5 * h >= self._release_s:
                     self._release()
-                    body.advance(h, thrust, fx, fy, fz, tx, ty, tz)
+                    held = False
+                    advance(h, thrust, fx, fy, fz, tx, ty, tz)
             else:
-                body.advance(h, thrust, fx, fy, fz, tx, ty, tz)
+                advance(h, thrust, fx, fy, fz, tx, ty, tz)
+        wind.velocity_ned_m_s = w
         motors.thrusts_n = (t1, t2, t3, t4)
         self.physics_steps += n
         self._t_ns += round(dt_s * 1e9)
@@ -275,6 +281,18 @@ class Plant:
         self.dist_torque_frd_nm = (dx + ix, dy + iy, iz)
         self._last_inputs = (thrust, fx, fy, fz)
         self._sample = self._measure()
+
+    def _substeps(self, dt_s: float) -> tuple[int, float]:
+        """(n, h) for a control period dt_s (module docstring), kept for the next call with
+        the same period (every tick's)."""
+        if dt_s != self._split_dt_s:
+            ratio = dt_s / self.physics_dt_s
+            n = round(ratio)
+            if abs(ratio - n) > 1e-9 * ratio:
+                n = math.ceil(ratio)
+            n = max(1, n)
+            self._split_dt_s, self._split = dt_s, (n, dt_s / n)
+        return self._split
 
     def start_release_clock(self) -> None:
         """Start counting `initial.release_time_s` from now (release_after = armed_offboard)."""

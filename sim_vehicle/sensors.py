@@ -121,6 +121,7 @@ class Sensors:
                  gravity_m_s2: float = 9.81,
                  estimator_rng: np.random.Generator | None = None) -> None:
         self.params = params
+        self._noisy = params.noisy
         self._rng = rng
         self._g = gravity_m_s2
         self._noise: list[float] = []
@@ -148,7 +149,7 @@ class Sensors:
         ab, gb = p.accel_bias_m_s2, p.gyro_bias_rad_s
         a = (a[0] + ab[0], a[1] + ab[1], a[2] + ab[2])
         w = (omega[0] + gb[0], omega[1] + gb[1], omega[2] + gb[2])
-        if p.noisy:
+        if self._noisy:
             n = self._normals()
             sa, sg, sp, sv = (p.accel_noise_std_m_s2, p.gyro_noise_std_rad_s, p.pos_noise_std_m,
                               p.vel_noise_std_m_s)

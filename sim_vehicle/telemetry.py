@@ -80,6 +80,7 @@ ARDUPILOT_INTERVALS_US: dict[int, int | None] = {
     k: v for k, v in DEFAULT_INTERVALS_US.items() if k != EXTENDED_SYS_STATE}
 TELEMETRY_PROFILES = {"sim": DEFAULT_INTERVALS_US, "px4": PX4_ONBOARD_INTERVALS_US,
                       "ardupilot": ARDUPILOT_INTERVALS_US}
+NEVER_US = 1 << 62  # the next due time of no stream
 
 
 class Streams:
@@ -122,24 +123,29 @@ class Streams:
         out: list[int] = []
         tick_ids: list[int] = []
         next_due = self._next_due
+        earliest = NEVER_US
         for mid, iv in self._intervals.items():
             if iv is None:
                 tick_ids.append(mid)
                 continue
-            if iv <= 0 or t_us < next_due[mid]:
+            if iv <= 0:
                 continue
-            nxt = next_due[mid] + iv
-            next_due[mid] = nxt if nxt > t_us else t_us + iv
-            (tick_ids if mid in TICK_MESSAGES else out).append(mid)
+            at = next_due[mid]
+            if t_us >= at:
+                nxt = at + iv
+                at = next_due[mid] = nxt if nxt > t_us else t_us + iv
+                (tick_ids if mid in TICK_MESSAGES else out).append(mid)
+            if at < earliest:
+                earliest = at
         out.extend(mid for mid in TICK_MESSAGES if mid in tick_ids)
-        self._changed()
+        self._next_stream_us = earliest  # what `_changed` would note: only due times moved
         return tuple(out)
 
     def _changed(self) -> None:
         """Note the earliest time a stream is due and what every tick sends."""
         self._every_tick = tuple(m for m in TICK_MESSAGES if self._intervals[m] is None)
         self._next_stream_us = min((self._next_due[m] for m, iv in self._intervals.items()
-                                    if iv is not None and iv > 0), default=1 << 62)
+                                    if iv is not None and iv > 0), default=NEVER_US)
 
     def set_interval(self, mid: int, interval_us: float, t_us: int) -> None:
         """SET_MESSAGE_INTERVAL for a known `mid`: 0 = the default, < 0 = off; an interval
@@ -181,12 +187,25 @@ def _latlon(x: float, y: float) -> tuple[int, int]:
 
 
 class Telemetry:
-    """Builds each message the vehicle sends about itself at vehicle time `t_us`."""
+    """Builds each message the vehicle sends about itself at vehicle time `t_us`.
+
+    The per-tick messages and the 50 Hz streams (ATTITUDE_TARGET, SERVO_OUTPUT_RAW) are
+    pymavlink message objects of this Telemetry's own, refilled by every call: what a call
+    returns is good until the next call for the same message (the endpoint packs it at
+    once), so a tick does not build its messages anew."""
 
     def __init__(self, autopilot: Autopilot, plant: Plant) -> None:
         """AUTOPILOT_VERSION reports the autopilot's flight stack (flight_stack.py)."""
         self._ap = autopilot
         self._plant = plant
+        self._imu = mavlink2.MAVLink_highres_imu_message(
+            0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 25.0, 0x1FFF, 0)
+        self._lpos = mavlink2.MAVLink_local_position_ned_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._attq = mavlink2.MAVLink_attitude_quaternion_message(
+            0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 0.0))
+        self._att_target = mavlink2.MAVLink_attitude_target_message(
+            0, 0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, 0.0)
+        self._servo = mavlink2.MAVLink_servo_output_raw_message(0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
         self._builders: dict[int, Callable[[int], Message]] = {
             HEARTBEAT: self.heartbeat,
             mavlink2.MAVLINK_MSG_ID_SYS_STATUS: self.sys_status,
@@ -245,15 +264,19 @@ class Telemetry:
 
     def attitude_quaternion(self, t_us: int) -> Message:
         s = self._plant.sensors()
-        q, w = s.q_wxyz, s.omega_frd_rad_s
-        return mavlink2.MAVLink_attitude_quaternion_message(
-            _ms(t_us), q[0], q[1], q[2], q[3], w[0], w[1], w[2], (0.0, 0.0, 0.0, 0.0))
+        m = self._attq
+        m.time_boot_ms = _ms(t_us)
+        m.q1, m.q2, m.q3, m.q4 = s.q_wxyz
+        m.rollspeed, m.pitchspeed, m.yawspeed = s.omega_frd_rad_s
+        return m
 
     def local_position(self, t_us: int) -> Message:
         s = self._plant.sensors()
-        p, v = s.pos_ned_m, s.vel_ned_m_s
-        return mavlink2.MAVLink_local_position_ned_message(
-            _ms(t_us), p[0], p[1], p[2], v[0], v[1], v[2])
+        m = self._lpos
+        m.time_boot_ms = _ms(t_us)
+        m.x, m.y, m.z = s.pos_ned_m
+        m.vx, m.vy, m.vz = s.vel_ned_m_s
+        return m
 
     def global_position(self, t_us: int) -> Message:
         s = self._plant.sensors()
@@ -270,10 +293,12 @@ class Telemetry:
 
     def servo_output_raw(self, t_us: int) -> Message:
         armed = self._ap.armed
-        pwm = [max(0, min(65535, round(1000 + 1000 * x))) if armed else 900
-               for x in self._plant.motor_outputs]
-        return mavlink2.MAVLink_servo_output_raw_message(
-            t_us & 0xFFFFFFFF, 0, pwm[0], pwm[1], pwm[2], pwm[3], 0, 0, 0, 0)
+        m = self._servo
+        m.time_usec = t_us & 0xFFFFFFFF
+        m.servo1_raw, m.servo2_raw, m.servo3_raw, m.servo4_raw = (
+            [max(0, min(65535, round(1000 + 1000 * x))) for x in self._plant.motor_outputs]
+            if armed else (900, 900, 900, 900))
+        return m
 
     def vfr_hud(self, t_us: int) -> Message:
         s = self._plant.sensors()
@@ -287,20 +312,25 @@ class Telemetry:
 
     def attitude_target(self, t_us: int) -> Message:
         a = self._ap
-        q, r = a.target_q, a.target_rates
-        return mavlink2.MAVLink_attitude_target_message(
-            _ms(t_us), a.sp_type_mask if a.offboard_active else 0, q, r[0], r[1], r[2],
-            a.target_thrust_norm)
+        m = self._att_target
+        m.time_boot_ms = _ms(t_us)
+        m.type_mask = a.sp_type_mask if a.offboard_active else 0
+        m.q = a.target_q
+        m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate = a.target_rates
+        m.thrust = a.target_thrust_norm
+        return m
 
     def highres_imu(self, t_us: int) -> Message:
         s = self._plant.sensors()
-        f, w = s.accel_frd_m_s2, s.omega_frd_rad_s
-        mag = qm.rotate_inverse(s.q_wxyz, MAG_NED_GAUSS)
+        m = self._imu
+        m.time_usec = t_us
+        m.xacc, m.yacc, m.zacc = s.accel_frd_m_s2
+        m.xgyro, m.ygyro, m.zgyro = s.omega_frd_rad_s
+        m.xmag, m.ymag, m.zmag = qm.rotate_inverse(s.q_wxyz, MAG_NED_GAUSS)
         alt = ORIGIN_ALT_M - s.pos_ned_m[2]
-        press = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
-        return mavlink2.MAVLink_highres_imu_message(
-            t_us, f[0], f[1], f[2], w[0], w[1], w[2], mag[0], mag[1], mag[2], press, 0.0, alt,
-            25.0, 0x1FFF, 0)
+        m.abs_pressure = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        m.pressure_alt = alt
+        return m
 
     def home_position(self, t_us: int) -> Message:
         return mavlink2.MAVLink_home_position_message(

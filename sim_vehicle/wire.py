@@ -15,6 +15,7 @@ MAVLink 2 signing (signing.py) every frame must also pass pymavlink's signature 
 
 from __future__ import annotations
 
+from operator import itemgetter
 from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -24,8 +25,13 @@ _MIN_FRAME = mavlink2.HEADER_LEN_V2 + 2  # header and CRC, no payload
 _SAT = mavlink2.MAVLink_set_attitude_target_message
 _SAT_CRC_EXTRA = bytes((_SAT.crc_extra,))
 # Each constructor argument's (start, length) in the unpacked payload, from pymavlink's own
-# tables (its fields are numbers: no string to terminate).
+# tables (its fields are numbers: no string to terminate); `_sat_args` picks them all out of
+# the unpacked payload in one call (an array as a tuple, made a list as pymavlink's decode
+# makes it: the names in `_SAT_ARRAYS`).
 _SAT_FIELDS = tuple((sum(_SAT.lengths[:o]), _SAT.lengths[o]) for o in _SAT.orders)
+_sat_args = itemgetter(*[i if n == 1 else slice(i, i + n) for i, n in _SAT_FIELDS])
+_SAT_ARRAYS = tuple(name for name, (_, n) in zip(_SAT.fieldnames, _SAT_FIELDS, strict=True)
+                    if n > 1)
 
 
 class FrameSink(Protocol):
@@ -124,13 +130,14 @@ class DatagramParser:
 
     @staticmethod
     def _set_attitude_target(data: bytes, header: tuple) -> list[mavlink2.MAVLink_message] | None:
-        crc = mavlink2.x25crc(data[1:-2])
-        crc.accumulate(_SAT_CRC_EXTRA)
+        crc = mavlink2.x25crc(data[1:-2] + _SAT_CRC_EXTRA)  # the frame, then the CRC extra
         if crc.crc != int.from_bytes(data[-2:], "little"):
             return None
         size = _SAT.unpacker.size
         t = _SAT.unpacker.unpack(data[mavlink2.HEADER_LEN_V2:-2].ljust(size, b"\0")[:size])
-        m = _SAT(*[t[i] if n == 1 else list(t[i:i + n]) for i, n in _SAT_FIELDS])
+        m = _SAT(*_sat_args(t))
+        for name in _SAT_ARRAYS:
+            setattr(m, name, list(getattr(m, name)))
         _, mlen, incompat, compat, seq, sysid, compid, _, _ = header
         buf = bytearray(data)
         m._msgbuf = buf

@@ -27,12 +27,12 @@ except SystemExit as e:
     code = e.code
 heavy = json.loads(sys.argv[2])
 print(json.dumps({"code": code,
-                  "heavy": sorted({m.split(".")[0] for m in sys.modules} & set(heavy))}))
+                  "heavy": sorted(h for h in heavy if h in sys.modules)}))
 """
 
 
-def _imports_of(argv: list[str]) -> dict:
-    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(argv), json.dumps(HEAVY)],
+def _imports_of(argv: list[str], heavy: tuple[str, ...] = HEAVY) -> dict:
+    out = subprocess.run([sys.executable, "-c", PROBE, json.dumps(argv), json.dumps(heavy)],
                          capture_output=True, text=True, timeout=120, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -57,6 +57,16 @@ def test_report_imports_neither_scipy_nor_matplotlib_nor_ray(flight_log: Path) -
     r = _imports_of(["report", str(flight_log), "--quiet"])
     assert r == {"code": 0, "heavy": []}
     assert _imports_of(["report", "--help"]) == {"code": 0, "heavy": []}
+
+
+def test_report_reads_a_log_without_the_link_or_the_writer(flight_log: Path) -> None:
+    # The link's pymavlink and the runner are a fifth of the report's second
+    # (link/__init__.py, flight/__init__.py and log/__init__.py import on first use).
+    r = _imports_of(["report", str(flight_log), "--quiet"],
+                    ("pymavlink", "ude_offboard.link.connection", "ude_offboard.flight.runner",
+                     "ude_offboard.log.writer"))
+    assert r["code"] == 0
+    assert r["heavy"] == []
 
 
 def test_a_command_that_needs_scipy_still_gets_it() -> None:

@@ -3,7 +3,7 @@
 Every import counts: module level, inside functions and under TYPE_CHECKING. The layers, each
 importing only those before it:
 
-    errors (and the package itself) < control < config < link, log < flight, campaign
+    errors, lazy_exports (and the package itself) < control < config < link, log < flight, campaign
     < analysis < cli
 
 link and log are siblings and import neither each other, nor do flight and campaign. Only
@@ -27,6 +27,7 @@ PACKAGES = ("ude_offboard", "sim_vehicle")
 RANKS = {
     "ude_offboard": 0,
     "ude_offboard.errors": 0,
+    "ude_offboard.lazy_exports": 0,
     "ude_offboard.control": 1,
     "ude_offboard.config": 2,
     "ude_offboard.link": 3,

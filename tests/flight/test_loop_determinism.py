@@ -25,3 +25,18 @@ def test_same_seed_same_flight_other_seed_other_wind(tmp_path) -> None:
     assert len(a_sp) > 1000 and a_sp == b_sp  # byte-identical setpoint frames
     c_states, _ = _flight(tmp_path / "c.mcap", seed=4)  # other gusts
     assert c_states != a_states
+
+
+def test_the_first_setpoint_answers_the_tick_that_brought_prestream(tmp_path) -> None:
+    # The CONFIGURE replies arrive while the lockstep vehicle waits on its first tick: the
+    # session answers that tick on entering PRESTREAM (docs/design.md §9) instead of leaving
+    # the vehicle to wait out its timeout.
+    path = tmp_path / "h.mcap"
+    res = fly_simulated({"mission": "hover", "duration_s": 1.0, "log_path": str(path)},
+                        "hover", seed=0, lockstep=True)
+    assert res.passed, res.reason
+    log = read_log(str(path))
+    entered = next(e["t_s"] for e in log.events()
+                   if e["kind"] == "state" and e["text"].endswith("-> PRESTREAM"))
+    first = log.decoded("tx", "SET_ATTITUDE_TARGET")[0].value["time_boot_ms"]
+    assert first == round(entered * 1000)

@@ -1,4 +1,11 @@
-"""A SIGKILLed writer loses at most ~1 s of its log (docs/design.md §6); the rest is recovered."""
+"""A SIGKILLed writer loses at most ~1 s of its log (docs/design.md §6); the rest is recovered.
+
+FlightLogWriter's file is cut where the kill found it; the reader recovers its complete chunks.
+BackgroundLogWriter's child outlives the killed process: it reads what was sent and finishes
+the file, summary included, so only the calls not yet sent are lost (at most a tick with the
+runner's state records, 64 frames without them), also when a process forked from the killed
+one still holds copies of its descriptors.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +14,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -15,16 +23,28 @@ from ude_offboard.log import read_log
 
 # The child logs a 200 Hz loop with the default flush policy and reports on stdout each tick it
 # has finished writing. "full": 3 rx frames, state, 1 tx frame, 2 poses per tick (the runner);
-# "frames": the frames only (flushed by write_frame's own, later, deadline).
+# "frames": the frames only (flushed by write_frame's own, later, deadline). argv[4]: "sync"
+# (FlightLogWriter), "background" (BackgroundLogWriter), "fork" (background, and a process
+# forked from this one sleeps through the kill holding copies of the writer's descriptors).
 _CHILD = textwrap.dedent(
     """
-    import sys, time
+    import os, sys, time
     sys.path.insert(0, sys.argv[2])
     from log_testkit import Sender, companion_setpoint, vehicle_tick
     from ude_offboard.log import FlightLogWriter
+    from ude_offboard.log.writer_process import BackgroundLogWriter
 
     vehicle, companion = Sender(1, 1), Sender(1, 191)
-    with FlightLogWriter(sys.argv[1]) as log:
+    writer = FlightLogWriter if sys.argv[4] == "sync" else BackgroundLogWriter
+    with writer(sys.argv[1]) as log:
+        if sys.argv[4] != "sync":
+            print("writer", log.pid, flush=True)
+        if sys.argv[4] == "fork":
+            sleeper = os.fork()
+            if sleeper == 0:
+                time.sleep(60)
+                os._exit(0)
+            print("sleeper", sleeper, flush=True)
         k = 0
         while True:
             t = time.time_ns()
@@ -42,21 +62,43 @@ _CHILD = textwrap.dedent(
 )
 
 
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie (a zombie is reaped by its parent soon)."""
+    if not os.path.isdir("/proc/self"):  # no procfs: zombies count as running
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
 @pytest.mark.skipif(sys.platform == "win32", reason="SIGKILL")
-@pytest.mark.parametrize("mode", ["full", "frames"])
-def test_sigkill_loses_at_most_about_one_second(tmp_path: Path, mode: str) -> None:
+@pytest.mark.parametrize(("mode", "writer"), [("full", "sync"), ("frames", "sync"),
+                                              ("full", "background"),
+                                              ("frames", "background"), ("full", "fork")])
+def test_sigkill_loses_at_most_about_one_second(tmp_path: Path, mode: str, writer: str) -> None:
     path = tmp_path / "killed.mcap"
     child = subprocess.Popen(
-        [sys.executable, "-c", _CHILD, str(path), str(Path(__file__).parent), mode],
+        [sys.executable, "-c", _CHILD, str(path), str(Path(__file__).parent), mode, writer],
         stdout=subprocess.PIPE,
         text=True,
     )
+    pids: dict[str, int] = {}
     try:
         assert child.stdout is not None
         first_t = None
         last_k, last_t = -1, 0
         for line in child.stdout:
-            last_k, last_t = (int(x) for x in line.split())
+            word, value = line.split()
+            if word in ("writer", "sleeper"):
+                pids[word] = int(value)
+                continue
+            last_k, last_t = int(word), int(value)
             first_t = first_t or last_t
             if last_t - first_t >= 2_500_000_000 and last_k >= 100:
                 break
@@ -66,16 +108,32 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path, mode: str) -> No
         child.wait()
         if child.stdout is not None:
             child.stdout.close()
+    try:
+        if "writer" in pids:  # the writer's child finishes the file on its own
+            deadline = time.monotonic() + 10.0
+            while _running(pids["writer"]) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            assert not _running(pids["writer"]), "the writer process did not finish"
+    finally:
+        if "sleeper" in pids:
+            os.kill(pids["sleeper"], signal.SIGKILL)
     assert last_k >= 100, "the child stopped early"
     c = read_log(path)
-    assert c.truncated and c.expected_messages is None
     # tick k's first frame is HIGHRES_IMU with time_usec = 5000 k: the ticks recovered
     imu = c.decoded("rx", "HIGHRES_IMU")
     ks = [m.value["time_usec"] // 5000 for m in imu]
     assert ks == list(range(len(ks))), "recovered ticks must be the contiguous start"
     newest = max(msgs[-1].log_time_ns for msgs in c.by_topic.values())
-    # the child had finished tick last_k at last_t; at most ~1 s before it may be lost
-    assert last_t - newest <= 1_000_000_000, (last_k, ks[-1])
+    if writer == "sync":
+        assert c.truncated and c.expected_messages is None
+        # the child had finished tick last_k at last_t; at most ~1 s before it may be lost
+        assert last_t - newest <= 1_000_000_000, (last_k, ks[-1])
+    else:
+        # a finished file, with every tick sent: with states, each tick's frames and state go
+        # at its state record (its poses with the next); frames alone go 64 at a time
+        assert not c.truncated and c.expected_messages == c.recovered_messages
+        assert ks[-1] >= (last_k if mode == "full" else last_k - 16), (last_k, ks[-1])
+        assert newest >= last_t - (0 if mode == "full" else 100_000_000)
     if mode == "full":
         assert [m.value["k"] for m in c.state()] == list(range(len(c.state())))
         assert len(c.state()) >= len(ks) - 1

@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import math
 import struct
+import time
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -137,6 +138,22 @@ def test_offboard_loss_failsafe_timing_and_gentle_landing(lockstep_pair):
     td = sim.plant.touchdown
     assert td is not None and td.speed_m_s < 1.0
     assert sim.counters()["lockstep_timeouts"] > 100
+
+
+def test_a_land_command_answers_the_tick_in_place_of_a_setpoint(lockstep_pair):
+    # A companion ends its flight by answering a tick with LAND, not a setpoint: the
+    # autopilot flies from then on, and the tick must not wait out the lockstep timeout.
+    sim, c = lockstep_pair(scenario=AIR, lockstep_timeout_s=5.0)
+    c.fly(round(1.05 * 200))
+    assert c.command_and_ack(176, 1.0, 6.0, 0.0).result == ACCEPTED
+    c.fly(10)
+    assert c.next_tick() is not None
+    t0 = time.monotonic()
+    c.command(21)  # MAV_CMD_NAV_LAND, and no setpoint
+    assert c.next_tick(4.0) is not None
+    assert time.monotonic() - t0 < 2.0
+    assert sim.snapshot().mode == "AUTO.LAND"
+    assert sim.counters()["lockstep_timeouts"] == 0
 
 
 def test_dead_companion_still_advances(sim_factory, companion_factory):

@@ -38,10 +38,9 @@ import numpy as np
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.sequence import PREPARATION_STAGES
 from ude_offboard.flight.verdict import VERDICT_EVENT, VerdictTracker
-from ude_offboard.link.session import FAULT_EVENTS
+from ude_offboard.link.session_events import FAULT_EVENTS
 from ude_offboard.log import EVENTS_TOPIC, STATE_TOPIC, read_log
 from ude_offboard.log.reader import FlightLogContents
-from ude_offboard.log.ulog_import import with_onboard_estimate
 
 # The /ude/state fields the report reads (read_flight decodes only these).
 REPORT_FIELDS: tuple[str, ...] = (
@@ -271,6 +270,8 @@ def report_from_flight(flight: FlightLog, window: tuple[float, float] | None = N
     if window is not None:
         window = (window[0] + start, window[1] + start)
     if estimate == "ulog":
+        from ude_offboard.log.ulog_import import with_onboard_estimate  # only for this case
+
         records = with_onboard_estimate(contents, records)
     sent = [r["t_s"] for r in records if r.get("sent")]
     rep = build_report(records, sent, events, window)

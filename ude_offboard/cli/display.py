@@ -5,7 +5,7 @@
 - Messages (what is flown, where a log or figure went, how a flight ended) go to stdout, or
   to stderr with `--json` so that stdout holds the object alone; `--quiet` drops them.
   `--verbose` adds a flight's event stream and its status lines (mission time beside the
-  vehicle's, flight/runner.StatusLine).
+  vehicle's, flight/status_line.StatusLine).
 - Progress is drawn on stderr only when stderr is a terminal and not `--quiet`: a bar with
   ETA per flight (mission seconds, `demo`, `fly`, `experiment`), per log (`replay`), or a
   spinner with the elapsed time (plotting, which reports no steps). In a pipe nothing is
@@ -37,7 +37,7 @@ from rich.progress import (
 
 from ude_offboard import __version__
 from ude_offboard.analysis.report import json_safe
-from ude_offboard.flight.runner import StatusLine
+from ude_offboard.flight.status_line import StatusLine
 
 REFRESH_HZ = 4  # redraws per second of a live display: enough for seconds-long steps
 

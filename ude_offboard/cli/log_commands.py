@@ -1,4 +1,7 @@
-"""`ude-offboard report | replay | export | import`: commands on MCAP logs."""
+"""`ude-offboard report | replay | export | import`: commands on MCAP logs.
+
+Each handler imports what only it needs when it runs: `report` of a 60 s log is meant to take
+under a second, and the replay's link and pymavlink would be a tenth of it (docs/design.md §7.2)."""
 
 from __future__ import annotations
 
@@ -17,9 +20,6 @@ from ude_offboard.analysis.report import (
 from ude_offboard.cli.display import Display
 from ude_offboard.cli.exit_codes import EXIT_FAILED, EXIT_OK
 from ude_offboard.errors import ConfigError
-from ude_offboard.flight.replay import rerun, resend
-from ude_offboard.log import export_tlog, import_tlog
-from ude_offboard.log.ulog_import import import_ulog
 
 
 def report_main(args: argparse.Namespace) -> int:
@@ -47,6 +47,8 @@ def report_main(args: argparse.Namespace) -> int:
 
 
 def replay_main(args: argparse.Namespace) -> int:
+    from ude_offboard.flight.replay import rerun, resend
+
     display = Display.from_args(args)
     with display.bars() as bars:
         task = bars.add(f"resend to {args.to}" if args.to else "rerun")
@@ -77,6 +79,8 @@ def replay_main(args: argparse.Namespace) -> int:
 
 
 def export_main(args: argparse.Namespace) -> int:
+    from ude_offboard.log import export_tlog
+
     display = Display.from_args(args)
     with display.spinner(f"writing {args.tlog}"):
         n = export_tlog(args.log, args.tlog,
@@ -87,6 +91,9 @@ def export_main(args: argparse.Namespace) -> int:
 
 def import_main(args: argparse.Namespace) -> int:
     """A .tlog (`--mcap OUT`) becomes an MCAP log; a .ulg (`--into LOG`) is added to one."""
+    from ude_offboard.log import import_tlog
+    from ude_offboard.log.ulog_import import import_ulog
+
     display = Display.from_args(args)
     if args.into is not None or Path(args.source).suffix.lower() == ".ulg":
         if args.into is None:

@@ -218,7 +218,7 @@ def _replay(r: Command) -> None:
 
 
 def _report(rp: Command) -> None:
-    from ude_offboard.log.ulog_import import ESTIMATES
+    from ude_offboard.log.topics import ESTIMATES
 
     rp.add_argument("log", help="MCAP flight log")
     rp.add_argument("--window", type=float, nargs=2, metavar=("T0", "T1"),
@@ -238,7 +238,7 @@ def _export(ex: Command) -> None:
 
 
 def _import(im: Command) -> None:
-    from ude_offboard.log.ulog_import import ULOG_TOPICS
+    from ude_offboard.log.topics import ULOG_TOPICS
 
     im.add_argument("source", metavar="FILE",
                     help="a .tlog to convert, or a PX4 ULog (.ulg) to add to --into")

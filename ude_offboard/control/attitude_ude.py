@@ -27,28 +27,36 @@ saturation and the stopped integrals are then per element.
 
 from __future__ import annotations
 
-from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
+from ude_offboard.control.elementwise import BATCH, SCALAR, ndarray
 from ude_offboard.control.params import AttitudeUdeParams, VehicleParams
 from ude_offboard.control.quaternion import Quat
-from ude_offboard.control.vec import ZERO3, Vec3
+from ude_offboard.control.vec import COMPONENTS, ZERO3, Vec3
 
 
 class AttitudeUde:
+    # Slots: the 200 Hz step stores most of these, and a slot store is cheaper.
+    __slots__ = ("_dt", "_filter", "_gains", "_inv_t", "_omega_prev", "d_q_hat", "integral",
+                 "params", "q_e", "saturated", "torque", "torque_raw", "u_d_hat", "vehicle")
+
     def __init__(self, params: AttitudeUdeParams, vehicle: VehicleParams) -> None:
         self.params = params
         self.vehicle = vehicle
-        self._j = vehicle.inertia_kg_m2
         self._inv_t = tuple(1.0 / t for t in params.t_q_s)
-        self._tau_max = vehicle.torque_max_nm
+        tau_max = vehicle.torque_max_nm
+        # J, 1 / T_q, 2 C1 (20), C2 and the torque limits per axis, in the order `update`
+        # unpacks them
+        self._gains = (*vehicle.inertia_kg_m2, *self._inv_t, *(2.0 * c for c in params.c1),
+                       *params.c2, *tau_max, *(-t for t in tau_max))
+        self._dt = 0.0  # the step the filter constants below are for
+        self._filter = (0.0, 0.0, 0.0, 1.0, 1.0, 1.0)  # dt / T_q, 1 + dt / T_q per axis
         self.reset()
 
     def reset(self) -> None:
         self.integral: list[float] = [0.0, 0.0, 0.0]  # integral(w_q), rad/s
-        self._est: list[float] = [0.0, 0.0, 0.0]  # d_q_hat per axis (filter of (30))
         self._omega_prev: Vec3 | None = None
         self.q_e: Quat = qm.IDENTITY
-        self.d_q_hat: Vec3 = ZERO3
+        self.d_q_hat: Vec3 = ZERO3  # the filter of (30) without d(alpha), N m
         self.u_d_hat: Vec3 = ZERO3  # the lumped estimate (30) the law acts on, rad/s^2
         self.torque_raw: Vec3 = ZERO3
         self.torque: Vec3 = ZERO3
@@ -58,54 +66,65 @@ class AttitudeUde:
                domega_m: Vec3) -> Vec3:
         """Torque (N m, FRD) for attitude q, body rate omega and reference (q_m, omega_m,
         d omega_m)."""
-        c1, c2 = self.params.c1, self.params.c2
-        j, inv_t, tau_max = self._j, self._inv_t, self._tau_max
-        q_e = qm.multiply(qm.conjugate(q_m), q)  # (15)
-        qe0 = q_e[0]
+        (j0, j1, j2, t0, t1, t2, ca0, ca1, ca2, c0, c1, c2,
+         hi0, hi1, hi2, lo0, lo1, lo2) = self._gains
+        m0, m1, m2, m3 = q_m
+        q_e = qm.multiply((m0, -m1, -m2, -m3), q)  # (15), q_m* (x) q
+        qe0, e1, e2, e3 = q_e  # z1 = q_ev (19)
+        o0, o1, o2 = omega
         # omega x J omega (diagonal J)
-        jw = (j[0] * omega[0], j[1] * omega[1], j[2] * omega[2])
-        gyro = (omega[1] * jw[2] - omega[2] * jw[1],
-                omega[2] * jw[0] - omega[0] * jw[2],
-                omega[0] * jw[1] - omega[1] * jw[0])
-        integral = self.integral
-        tau_raw = [0.0, 0.0, 0.0]
-        tau = [0.0, 0.0, 0.0]
-        d_hat = [0.0, 0.0, 0.0]
-        sat = [False, False, False]
-        est, w0 = self._est, self._omega_prev
-        if w0 is not None:
+        jw0, jw1, jw2 = j0 * o0, j1 * o1, j2 * o2
+        g0, g1, g2 = o1 * jw2 - o2 * jw1, o2 * jw0 - o0 * jw2, o0 * jw1 - o1 * jw0
+        w_prev = self._omega_prev
+        if w_prev is not None:
             # torque balance of (4) over the last step, gyroscopic term at the mid rate
-            wm = (0.5 * (w0[0] + omega[0]), 0.5 * (w0[1] + omega[1]), 0.5 * (w0[2] + omega[2]))
-            jm = (j[0] * wm[0], j[1] * wm[1], j[2] * wm[2])
-            gm = (wm[1] * jm[2] - wm[2] * jm[1], wm[2] * jm[0] - wm[0] * jm[2],
-                  wm[0] * jm[1] - wm[1] * jm[0])
-            tp = self.torque
-            for i in range(3):
-                k = dt_s * inv_t[i]
-                bal = j[i] * (omega[i] - w0[i]) / dt_s + gm[i] - tp[i]
-                est[i] = (est[i] + k * bal) / (1.0 + k)
-        for i in range(3):
-            z1 = q_e[i + 1]
-            alpha = 2.0 * c1[i] * qe0 * z1  # (20)
-            z2 = omega[i] - omega_m[i] + alpha  # (19)
-            wq = c2[i] * z2 + 0.5 * qe0 * z1
-            s = inv_t[i] * (integral[i] + z2)
-            t = gyro[i] + j[i] * (domega_m[i] - wq - s)  # (31)
-            tau_raw[i] = t
-            d_hat[i] = s
-            tm = tau_max[i]
-            sat[i] = s_i = (t > tm) | (t < -tm)
-            step = wq * dt_s
-            if s_i is not False:  # saturated: the integral stops (a 0/1 factor per vehicle)
-                t = ew.clip(t, -tm, tm)
-                step = 0.0 if s_i is True else step * (s_i ^ True)
-            tau[i] = t
-            integral[i] += step
+            p0, p1, p2 = w_prev
+            h0, h1, h2 = 0.5 * (p0 + o0), 0.5 * (p1 + o1), 0.5 * (p2 + o2)
+            jh0, jh1, jh2 = j0 * h0, j1 * h1, j2 * h2
+            tp0, tp1, tp2 = self.torque
+            if dt_s != self._dt:
+                self._set_step(dt_s)
+            k0, k1, k2, n0, n1, n2 = self._filter
+            d0, d1, d2 = self.d_q_hat
+            self.d_q_hat = (
+                (d0 + k0 * (j0 * (o0 - p0) / dt_s + (h1 * jh2 - h2 * jh1) - tp0)) / n0,
+                (d1 + k1 * (j1 * (o1 - p1) / dt_s + (h2 * jh0 - h0 * jh2) - tp1)) / n1,
+                (d2 + k2 * (j2 * (o2 - p2) / dt_s + (h0 * jh1 - h1 * jh0) - tp2)) / n2)
+        a0, a1, a2 = ca0 * qe0 * e1, ca1 * qe0 * e2, ca2 * qe0 * e3  # alpha (20)
+        wm0, wm1, wm2 = omega_m
+        z0, z1, z2 = o0 - wm0 + a0, o1 - wm1 + a1, o2 - wm2 + a2  # z2 (19)
+        half_qe0 = 0.5 * qe0
+        wq0, wq1, wq2 = c0 * z0 + half_qe0 * e1, c1 * z1 + half_qe0 * e2, c2 * z2 + half_qe0 * e3
+        integral = self.integral
+        i0, i1, i2 = integral
+        self.u_d_hat = u0, u1, u2 = t0 * (i0 + z0), t1 * (i1 + z1), t2 * (i2 + z2)
+        dw0, dw1, dw2 = domega_m
+        raw = r0, r1, r2 = (g0 + j0 * (dw0 - wq0 - u0), g1 + j1 * (dw1 - wq1 - u1),
+                            g2 + j2 * (dw2 - wq2 - u2))  # (31)
+        # Saturation per axis; the integral of a saturated axis stops (conditional
+        # integration, a 0/1 factor per vehicle).
+        sat = s0, s1, s2 = (r0 > hi0) | (r0 < lo0), (r1 > hi1) | (r1 < lo1), (r2 > hi2) | (r2 < lo2)
+        self.integral = new = [i0 + wq0 * dt_s, i1 + wq1 * dt_s, i2 + wq2 * dt_s]
+        tau = raw
+        if s0 is not False or s1 is not False or s2 is not False:
+            clip = (BATCH if r0.__class__ is ndarray else SCALAR).clip
+            tau = (r0 if s0 is False else clip(r0, lo0, hi0),
+                   r1 if s1 is False else clip(r1, lo1, hi1),
+                   r2 if s2 is False else clip(r2, lo2, hi2))
+            wq = (wq0, wq1, wq2)
+            for i in COMPONENTS:
+                s_i = sat[i]
+                if s_i is not False:
+                    # Stopped: for one vehicle the integral stays, per vehicle it steps by a
+                    # 0/1 factor (+ 0.0 leaves it as it is: the integral is never -0.0).
+                    new[i] = (integral[i] if s_i is True
+                              else integral[i] + wq[i] * dt_s * (s_i ^ True))
         self.q_e = q_e
         self._omega_prev = omega
-        self.d_q_hat = (est[0], est[1], est[2])
-        self.u_d_hat = (d_hat[0], d_hat[1], d_hat[2])
-        self.torque_raw = (tau_raw[0], tau_raw[1], tau_raw[2])
-        self.torque = (tau[0], tau[1], tau[2])
-        self.saturated = (sat[0], sat[1], sat[2])
-        return self.torque
+        self.torque_raw, self.torque, self.saturated = raw, tau, sat
+        return tau
+
+    def _set_step(self, dt_s: float) -> None:
+        inv_t = self._inv_t
+        k0, k1, k2 = dt_s * inv_t[0], dt_s * inv_t[1], dt_s * inv_t[2]
+        self._dt, self._filter = dt_s, (k0, k1, k2, 1.0 + k0, 1.0 + k1, 1.0 + k2)

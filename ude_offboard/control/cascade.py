@@ -9,7 +9,8 @@ the position law and (13) are bypassed; q_r is the given attitude and F the give
 (m g when thrust_n is None), clamped to the thrust limits.
 
 The two laws are chosen once, in __init__: in hybrid mode no UDE law is built (the UDE
-attributes are None) and in UDE mode no hybrid one.
+attributes are None) and in UDE mode no hybrid one; `update` calls the UDE laws directly and
+the hybrid ones through the adapters that give their results the UDE laws' form.
 
 Robustness of `update` (it never raises on data; a wrong type is a programming error and
 raises as usual):
@@ -32,6 +33,7 @@ no reset on overflow (a campaign ends a vehicle's flight at its first invalid co
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from enum import StrEnum
@@ -50,12 +52,27 @@ from ude_offboard.control.types import Command, Measurement, Reference, command
 from ude_offboard.control.vec import ZERO3, Vec3
 
 MAX_DT_S = 0.1  # longer steps are integrated as this long
+_INF = math.inf
 
 
 class CascadeMode(StrEnum):
     NONE = "none"  # before the first step
     POSITION = "position"  # the position law drives q_r through (13)
     ATTITUDE = "attitude"  # attitude-only flight: q_r and F given (Reference.attitude_wxyz)
+
+
+# The members as module names: an enum member read as a class attribute costs a descriptor
+# call in CPython 3.11, a tenth of a microsecond each time `update` would read one.
+_POSITION, _ATTITUDE = CascadeMode.POSITION, CascadeMode.ATTITUDE
+
+# Command.saturated for every combination of the limit flags (two lookups per step instead of
+# building the tuple): by the torque flags, then by the tilt, thrust and dt flags as bits.
+_TORQUE_NAMES = ("torque_x", "torque_y", "torque_z")
+_SATURATED = {
+    sat: tuple(("tilt",) * (k & 1) + ("thrust",) * (k >> 1 & 1)
+               + tuple(name for name, s in zip(_TORQUE_NAMES, sat, strict=True) if s)
+               + ("dt_clamped",) * (k >> 2 & 1) for k in range(8))
+    for sat in itertools.product((False, True), repeat=3)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,10 +115,18 @@ class CascadeState:
 class Cascade:
     """`update(dt_s, meas, ref) -> Command` at the control rate; `state` after each step."""
 
+    # Slots: the 200 Hz step stores several of these, and a slot store is cheaper.
+    __slots__ = ("_axis_modes", "_hover", "_last", "_laws", "_mode", "_out", "_q_e",
+                 "_rate_max", "_reason", "_tan_tilt", "_thrust_max", "_thrust_rounded",
+                 "_valid", "attitude_ude", "hybrid_attitude", "hybrid_position", "params",
+                 "position_ude", "reference_model")
+
     def __init__(self, params: ControllerParams) -> None:
         self.params = params
         v = params.vehicle
         self._hover = v.hover_thrust_n
+        self._rate_max, self._thrust_max = v.rate_max_rad_s, v.thrust_max_n
+        self._thrust_rounded = v.thrust_max_n * (1.0 + 1e-9)  # see `update`
         self._tan_tilt = math.tan(math.radians(params.position.tilt_max_deg))
         self.reference_model = ReferenceModel(params.reference_model)
         self.position_ude: PositionUde | None = None
@@ -112,15 +137,11 @@ class Cascade:
             assert params.hybrid is not None  # ControllerParams checks it
             self.hybrid_position = HybridPosition(params.hybrid, v)
             self.hybrid_attitude = HybridAttitude(params.hybrid, v)
-            self._position_law = self._hybrid_position_law
-            self._attitude_law = self._hybrid_attitude_law
             self._laws: tuple = (self.reference_model, self.hybrid_position,
                                  self.hybrid_attitude)
         else:
             self.position_ude = PositionUde(params.position, v)
             self.attitude_ude = AttitudeUde(params.attitude, v)
-            self._position_law = self._ude_position_law
-            self._attitude_law = self._ude_attitude_law
             self._laws = (self.reference_model, self.position_ude, self.attitude_ude)
         self.reset()
 
@@ -132,13 +153,11 @@ class Cascade:
         self._reason = "not started"
         self._valid = False
         self._axis_modes: tuple[str, str, str] = ("off", "off", "off")
-        self._f_xi: Vec3 = (0.0, 0.0, self._hover)
-        self._q_r: Quat = IDENTITY
-        self._tilt_lim = self._thrust_lim = self._dt_clamped = False
-        self._torque_sat = (False, False, False)
-        self._torque: Vec3 = ZERO3
-        self._thrust = 0.0
         self._q_e: Quat = IDENTITY
+        # The last valid step: F_xi, q_r, thrust, torque, the tilt, thrust and torque limit
+        # flags, dt clamped (one tuple: one store per step).
+        self._out: tuple = ((0.0, 0.0, self._hover), IDENTITY, 0.0, ZERO3, False, False,
+                            (False, False, False), False)
 
     def _invalid(self, reason: str) -> Command:
         self._valid = False
@@ -147,24 +166,12 @@ class Cascade:
         return Command(last.thrust_n, last.torque_frd_nm, last.q_m_wxyz,
                        last.omega_m_frd_rad_s, False, ("invalid",))
 
-    # -- the two laws, as chosen in __init__ ------------------------------------------
-    def _ude_position_law(self, dt: float, meas: Measurement, ref: Reference
-                          ) -> tuple[Vec3, bool, bool]:
-        pu = self.position_ude
-        f_xi = pu.update(dt, meas, ref)
-        return f_xi, pu.tilt_limited, pu.thrust_limited
-
+    # -- the hybrid laws in the UDE laws' form ------------------------------------------
     def _hybrid_position_law(self, dt: float, meas: Measurement, ref: Reference
                              ) -> tuple[Vec3, bool, bool]:
         pos = self.params.position
         f_raw = self.hybrid_position.update(dt, meas, ref)
         return limit_force(f_raw, pos.thrust_min_n, pos.thrust_max_n, self._tan_tilt)
-
-    def _ude_attitude_law(self, dt: float, q: Quat, omega: Vec3, q_m: Quat, omega_m: Vec3,
-                          domega_m: Vec3) -> tuple[Vec3, tuple[bool, bool, bool], Quat]:
-        au = self.attitude_ude
-        tau = au.update(dt, q, omega, q_m, omega_m, domega_m)
-        return tau, au.saturated, au.q_e
 
     def _hybrid_attitude_law(self, dt: float, q: Quat, omega: Vec3, q_m: Quat, omega_m: Vec3,
                              domega_m: Vec3) -> tuple[Vec3, tuple[bool, bool, bool], Quat]:
@@ -179,24 +186,27 @@ class Cascade:
         (self.hybrid_attitude or self.attitude_ude).reset()
 
     def update(self, dt_s: float, meas: Measurement, ref: Reference) -> Command:
-        try:
-            dt = float(dt_s)
-        except (TypeError, ValueError):
-            return self._invalid("dt_s is not a number")
-        if not math.isfinite(dt) or dt <= 0.0:
+        dt = dt_s
+        if dt.__class__ is not float:
+            try:
+                dt = float(dt_s)
+            except (TypeError, ValueError):
+                return self._invalid("dt_s is not a number")
+        if not 0.0 < dt < _INF:  # NaN too
             return self._invalid(f"dt_s = {dt!r} (expected > 0)")
         # Inputs of the wrong type are refused by name here; an exception from inside the
         # laws is a bug and propagates.
-        if not isinstance(meas, Measurement):
+        if meas.__class__ is not Measurement and not isinstance(meas, Measurement):
             return self._invalid(f"measurement is a {type(meas).__name__}, not a Measurement")
-        if not isinstance(ref, Reference):
+        if ref.__class__ is not Reference and not isinstance(ref, Reference):
             return self._invalid(f"reference is a {type(ref).__name__}, not a Reference")
-        batch = meas.q_wxyz[0].__class__ is ndarray
-        qn = qm.qnorm(meas.q_wxyz)
+        q_meas, q_ref = meas.q_wxyz, ref.attitude_wxyz
+        qn = qm.qnorm(q_meas)
+        batch = qn.__class__ is ndarray
         if batch:  # the same checks, per vehicle (module docstring)
             ok = meas.is_finite() & ref.is_finite() & (qn > 1e-6)
-            if ref.attitude_wxyz is not None:
-                ok = ok & (qm.qnorm(ref.attitude_wxyz) >= 1e-6)
+            if q_ref is not None:
+                ok = ok & (qm.qnorm(q_ref) >= 1e-6)
         else:
             if not meas.is_finite():
                 return self._invalid("non-finite measurement")
@@ -207,77 +217,78 @@ class Cascade:
         dt_clamped = dt > MAX_DT_S
         if dt_clamped:
             dt = MAX_DT_S
-        q = qm.normalize(meas.q_wxyz, qn)
+        q = qm.normalize(q_meas, qn)
         omega = meas.omega_frd_rad_s
-        p = self.params
-        pos = p.position
-        tilt_lim = thrust_lim = False
-        if ref.attitude_wxyz is not None:
-            if not batch and qm.qnorm(ref.attitude_wxyz) < 1e-6:
+        attitude_only = q_ref is not None
+        if attitude_only:
+            if not batch and qm.qnorm(q_ref) < 1e-6:
                 return self._invalid("zero reference quaternion")
-            if self._mode != CascadeMode.ATTITUDE:
+            if self._mode is not _ATTITUDE:
                 # Entering attitude-only flight (recovery stage 2): the reference model
                 # restarts at the measured attitude and rate, the attitude law afresh.
                 self.reference_model.reset()
                 self._reset_attitude_law()
-                self._mode = CascadeMode.ATTITUDE
-            q_r = qm.normalize(ref.attitude_wxyz)
+                self._mode = _ATTITUDE
+            q_r = qm.normalize(q_ref)
+            pos = self.params.position
             thrust = self._hover if ref.thrust_n is None else ref.thrust_n
             thrust_lim = (thrust < pos.thrust_min_n) | (thrust > pos.thrust_max_n)
             if thrust_lim is not False:
                 thrust = ew.clip(thrust, pos.thrust_min_n, pos.thrust_max_n)
+            tilt_lim = False
             f_xi = qm.rotate(q, (0.0, 0.0, thrust))  # what this thrust amounts to, as F_xi
             if self.position_ude is not None:
                 self.position_ude.disable(f_xi)
             self._axis_modes = ("off", "off", "off")
         else:
-            self._mode = CascadeMode.POSITION
+            self._mode = _POSITION
             self._axis_modes = ref.axis_modes
-            f_xi, tilt_lim, thrust_lim = self._position_law(dt, meas, ref)
-            thrust, q_r = attitude_from_force(f_xi, ref.yaw_rad)
-        q_m, omega_m, domega_m = self.reference_model.update(
-            dt, q_r, q, omega, attitude_only=self._mode == CascadeMode.ATTITUDE)
-        tau, sat, self._q_e = self._attitude_law(dt, q, omega, q_m, omega_m, domega_m)
+            pu = self.position_ude
+            if pu is not None:
+                f_xi = pu.update(dt, meas, ref)
+                tilt_lim, thrust_lim, thrust = pu.tilt_limited, pu.thrust_limited, pu.thrust_n
+            else:
+                f_xi, tilt_lim, thrust_lim = self._hybrid_position_law(dt, meas, ref)
+                thrust = None  # |F_xi|, from attitude_from_force
+            thrust, q_r = attitude_from_force(f_xi, ref.yaw_rad, thrust)
+        q_m, omega_m, domega_m = self.reference_model.update(dt, q_r, q, omega, attitude_only)
+        au = self.attitude_ude
+        if au is not None:
+            tau = au.update(dt, q, omega, q_m, omega_m, domega_m)
+            sat, self._q_e = au.saturated, au.q_e
+        else:
+            tau, sat, self._q_e = self._hybrid_attitude_law(dt, q, omega, q_m, omega_m,
+                                                            domega_m)
         if batch:
             return self._batch_command(ok, thrust, tau, q_m, omega_m, sat, f_xi, q_r,
                                        tilt_lim, thrust_lim, dt_clamped)
-        if not math.isfinite(thrust + tau[0] + tau[1] + tau[2] + omega_m[0] + omega_m[1]
-                             + omega_m[2]):  # a NaN or infinity anywhere makes the sum one
-            # Finite but absurd inputs overflowed the integrators: start afresh next step.
+        w0, w1, w2 = omega_m
+        t0, t1, t2 = tau
+        if not -_INF < thrust + t0 + t1 + t2 + w0 + w1 + w2 < _INF:
+            # A NaN or infinity anywhere makes the sum one: finite but absurd inputs
+            # overflowed the integrators. Start afresh next step.
             last = self._last
             self.reset()
             self._last = last
             return self._invalid("non-finite command")
         # Physical limits, before anything leaves the core: a command the vehicle cannot
         # follow (or float32 cannot carry) is invalid, never clipped into a plausible one.
-        rate_max = p.vehicle.rate_max_rad_s
-        if (abs(omega_m[0]) > rate_max[0] or abs(omega_m[1]) > rate_max[1]
-                or abs(omega_m[2]) > rate_max[2]):
+        r0, r1, r2 = self._rate_max
+        if not (-r0 <= w0 <= r0 and -r1 <= w1 <= r1 and -r2 <= w2 <= r2):
             return self._invalid(f"omega_m {tuple(round(w, 2) for w in omega_m)} rad/s beyond "
-                                 f"vehicle.rate_max_rad_s {rate_max}")
-        t_max = p.vehicle.thrust_max_n
-        if t_max < thrust <= t_max * (1.0 + 1e-9):
+                                 f"vehicle.rate_max_rad_s {self._rate_max}")
+        t_max = self._thrust_max
+        if t_max < thrust <= self._thrust_rounded:
             # |F_xi| rounded one step over a preset thrust limit that is the vehicle's own:
             # that is the limit, not a command beyond it.
             thrust = t_max
         if not 0.0 <= thrust <= t_max:
-            return self._invalid(f"thrust {thrust:g} N outside 0..{p.vehicle.thrust_max_n:g} N")
-        flags: list[str] = []
-        if tilt_lim:
-            flags.append("tilt")
-        if thrust_lim:
-            flags.append("thrust")
-        for i, name in enumerate(("torque_x", "torque_y", "torque_z")):
-            if sat[i]:
-                flags.append(name)
-        if dt_clamped:
-            flags.append("dt_clamped")
-        cmd = command(thrust, tau, q_m, omega_m, True, tuple(flags))  # type: ignore[arg-type]
+            return self._invalid(f"thrust {thrust:g} N outside 0..{t_max:g} N")
+        cmd = command(thrust, tau, q_m, omega_m, True,
+                      _SATURATED[sat][tilt_lim + 2 * thrust_lim + 4 * dt_clamped])
         self._last = cmd
         self._valid, self._reason = True, ""
-        self._f_xi, self._q_r, self._thrust, self._torque = f_xi, q_r, thrust, tau
-        self._tilt_lim, self._thrust_lim, self._dt_clamped = tilt_lim, thrust_lim, dt_clamped
-        self._torque_sat = sat  # type: ignore[assignment]
+        self._out = (f_xi, q_r, thrust, tau, tilt_lim, thrust_lim, sat, dt_clamped)
         return cmd
 
     def _batch_command(self, ok: ew.Real, thrust: ew.Real, tau: Vec3, q_m: Quat,
@@ -301,9 +312,7 @@ class Cascade:
                       valid, ())  # type: ignore[arg-type]
         self._last = cmd
         self._valid, self._reason = valid, ""
-        self._f_xi, self._q_r, self._thrust, self._torque = f_xi, q_r, cmd.thrust_n, tau
-        self._tilt_lim, self._thrust_lim, self._dt_clamped = tilt_lim, thrust_lim, dt_clamped
-        self._torque_sat = sat  # type: ignore[assignment]
+        self._out = (f_xi, q_r, cmd.thrust_n, tau, tilt_lim, thrust_lim, sat, dt_clamped)
         return cmd
 
     @property
@@ -318,13 +327,14 @@ class Cascade:
             pu, au = self.position_ude, self.attitude_ude
             pos_err, vel_err, d_xi, d_q = pu.pos_err, pu.vel_err, pu.d_xi_hat, au.d_q_hat
             h, jumps, energy = 0.0, 0, 0.0
+        f_xi, q_r, thrust, tau, tilt_lim, thrust_lim, sat, dt_clamped = self._out
         return CascadeState(
             controller=self.params.controller, mode=self._mode, valid=self._valid,
             reason=self._reason, axis_modes=self._axis_modes,
             pos_err_ned_m=pos_err, vel_err_ned_m_s=vel_err,
-            d_xi_hat_ned_n=d_xi, d_q_hat_frd_nm=d_q, f_xi_ned_n=self._f_xi,
-            q_r_wxyz=self._q_r, q_m_wxyz=rm.q_m, omega_m_frd_rad_s=rm.omega_m,
-            domega_m_frd_rad_s2=rm.domega_m, q_e_wxyz=self._q_e, thrust_n=self._thrust,
-            torque_frd_nm=self._torque, tilt_limited=self._tilt_lim,
-            thrust_limited=self._thrust_lim, torque_saturated=self._torque_sat,
-            dt_clamped=self._dt_clamped, hybrid_h=h, hybrid_jumps=jumps, hybrid_energy=energy)
+            d_xi_hat_ned_n=d_xi, d_q_hat_frd_nm=d_q, f_xi_ned_n=f_xi,
+            q_r_wxyz=q_r, q_m_wxyz=rm.q_m, omega_m_frd_rad_s=rm.omega_m,
+            domega_m_frd_rad_s2=rm.domega_m, q_e_wxyz=self._q_e, thrust_n=thrust,
+            torque_frd_nm=tau, tilt_limited=tilt_lim, thrust_limited=thrust_lim,
+            torque_saturated=sat, dt_clamped=dt_clamped, hybrid_h=h, hybrid_jumps=jumps,
+            hybrid_energy=energy)

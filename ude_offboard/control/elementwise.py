@@ -9,9 +9,10 @@ instead of `if` on data, clipping, minimum and maximum, and the logic of boolean
 Two ways to dispatch, both on the argument's class:
 - the functions below test it on every call (floats take `math` and plain Python, arrays
   numpy; a mix goes to numpy): for code off the 200 Hz path;
-- `ops(x)` returns one of two namespaces, SCALAR (math's functions and the builtins
-  themselves) or BATCH (numpy's), once per function: the cascade step's laws use it, so a
-  float costs an attribute lookup rather than a Python call (`benchmarks/step_time.py`).
+- `ops(x)` returns one of two namespaces, SCALAR (math's functions, and plain Python for
+  selection, clip, minimum and maximum) or BATCH (numpy's), once per function: the cascade
+  step's laws use it, so a float costs an attribute lookup rather than a test of its class
+  (`benchmarks/step_time.py`).
 Logic on conditions is written with `&`, `|` and `^ True` (not), which mean the same on
 Python bools and on the numpy masks the comparisons of arrays give; `+ 0.0` and `x 1.0`
 are exact, so a condition can also gate a term as a 0/1 factor (docs/design.md §14).
@@ -120,10 +121,20 @@ def _clip_scalar(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+# min and max of two floats exactly as the builtins choose (the first on a tie or a NaN),
+# in a third of the builtins' time: they parse their arguments as an iterable or keywords.
+def _min_scalar(a: float, b: float) -> float:
+    return b if b < a else a
+
+
+def _max_scalar(a: float, b: float) -> float:
+    return b if b > a else a
+
+
 SCALAR = SimpleNamespace(sqrt=math.sqrt, sin=math.sin, cos=math.cos, exp=math.exp,
                          atan2=math.atan2, acos=math.acos, isfinite=math.isfinite,
-                         minimum=min, maximum=max, where=_where_scalar, clip=_clip_scalar,
-                         batch=False)
+                         minimum=_min_scalar, maximum=_max_scalar, where=_where_scalar,
+                         clip=_clip_scalar, batch=False)
 BATCH = SimpleNamespace(sqrt=np.sqrt, sin=np.sin, cos=np.cos, exp=np.exp,
                         atan2=np.arctan2, acos=np.arccos, isfinite=np.isfinite,
                         minimum=np.minimum, maximum=np.maximum, where=np.where, clip=clip,

@@ -38,11 +38,33 @@ from ude_offboard.control.elementwise import sqrt
 from ude_offboard.control.params import PositionUdeParams, VehicleParams
 from ude_offboard.control.thrust_vectoring import limit_force
 from ude_offboard.control.types import Measurement, Reference
-from ude_offboard.control.vec import ZERO3, Vec3
+from ude_offboard.control.vec import COMPONENTS, ZERO3, Vec3
+
+_NO_AXES = (False, False, False)
+_ALL_AXES = (True, True, True)
+
+
+def _off_axes(modes: tuple[str, str, str], acc_ref: Vec3, u: Vec3, d_law: Vec3, d_hat: Vec3
+              ) -> tuple[Vec3, Vec3, Vec3]:
+    """u, d_law, d_hat with the "off" axes' values: no feedback (the feed-forward alone), no
+    estimate."""
+    u_, d_law_, d_hat_ = list(u), list(d_law), list(d_hat)
+    for i in COMPONENTS:
+        if modes[i] == "off":
+            u_[i] = acc_ref[i]
+            d_law_[i] = d_hat_[i] = 0.0
+    return ((u_[0], u_[1], u_[2]), (d_law_[0], d_law_[1], d_law_[2]),
+            (d_hat_[0], d_hat_[1], d_hat_[2]))
 
 
 class PositionUde:
     """Eq (12) per NED axis; `update` returns the limited F_xi (N, NED)."""
+
+    # Slots: the 200 Hz step stores a dozen attributes here, and a slot store is cheaper.
+    __slots__ = ("_dt", "_est", "_filter", "_g", "_gains", "_inv_t", "_m", "_q_prev",
+                 "_steady", "_tan_tilt", "_v_prev", "d_xi_hat", "d_xi_law", "enabled", "f_xi",
+                 "f_xi_raw", "integral", "params", "pos_err", "thrust_limited", "thrust_n",
+                 "tilt_limited", "u_prev", "vehicle", "vel_err")
 
     def __init__(self, params: PositionUdeParams, vehicle: VehicleParams) -> None:
         self.params = params
@@ -50,13 +72,18 @@ class PositionUde:
         self._m = vehicle.mass_kg
         self._g = vehicle.gravity_m_s2
         self._inv_t = tuple(1.0 / t for t in params.t_xi_s)
+        # K1, K2, 1 / T_xi and -m / T_xi per axis, in the order `update` unpacks them
+        self._gains = (*params.k1, *params.k2, *self._inv_t,
+                       *(-self._m * t for t in self._inv_t))
         self._tan_tilt = math.tan(math.radians(params.tilt_max_deg))
+        self._dt = 0.0  # the step the filter constants below are for
+        self._filter = (0.0, 0.0, 0.0, 1.0, 1.0, 1.0)  # dt / T_xi, 1 + dt / T_xi per axis
         self.reset()
 
     def reset(self) -> None:
         self.integral: list[float] = [0.0, 0.0, 0.0]  # integral(w) per axis, m/s
         self.enabled: list[bool] = [False, False, False]
-        self.u_prev: list[float] = [0.0, 0.0, 0.0]  # last commanded u_xi per axis, m/s^2
+        self.u_prev: Vec3 = ZERO3  # last commanded u_xi per axis, m/s^2
         self.pos_err: Vec3 = ZERO3
         self.vel_err: Vec3 = ZERO3
         self.d_xi_hat: Vec3 = ZERO3
@@ -65,10 +92,13 @@ class PositionUde:
         self.f_xi: Vec3 = self.f_xi_raw
         self.tilt_limited = False
         self.thrust_limited = False
-        self._est: list[float] = [0.0, 0.0, 0.0]  # d_xi_hat / m per axis (eq (11) filter)
+        self._est: Vec3 = ZERO3  # d_xi_hat / m per axis (eq (11) filter)
         self._q_prev: tuple[float, float, float, float] | None = None
+        # The axis modes last flown with every axis on and enabled: the same modes again need
+        # no per-axis switching.
+        self._steady: tuple[str, str, str] | None = None
         self._v_prev: Vec3 = ZERO3
-        self._thrust_prev = 0.0
+        self.thrust_n = self._m * self._g  # |F_xi|, the thrust of the returned force, N
 
     def disable(self, f_xi_applied: Vec3 | None = None) -> None:
         """All axes off (attitude-only flight): the next enable initializes afresh.
@@ -77,88 +107,118 @@ class PositionUde:
         "bumpless" enable continues from."""
         self.enabled = [False, False, False]
         self.integral = [0.0, 0.0, 0.0]
-        self._q_prev = None
+        self._q_prev = self._steady = None
         if f_xi_applied is not None:
             m, g = self._m, self._g
             f = f_xi_applied
-            self.u_prev = [-f[0] / m, -f[1] / m, g - f[2] / m]
+            self.u_prev = (-f[0] / m, -f[1] / m, g - f[2] / m)
 
     def update(self, dt_s: float, meas: Measurement, ref: Reference) -> Vec3:
         m, g = self._m, self._g
-        xr, vr, ar = ref.pos_ned_m, ref.vel_ned_m_s, ref.acc_ned_m_s2
-        x, v = meas.pos_ned_m, meas.vel_ned_m_s
-        k1, k2 = self.params.k1, self.params.k2
-        pos_err = (xr[0] - x[0], xr[1] - x[1], xr[2] - x[2])  # (5)
-        vel_err = (vr[0] - v[0], vr[1] - v[1], vr[2] - v[2])
-        u = [0.0, 0.0, 0.0]
-        w = [0.0, 0.0, 0.0]
-        d_hat = [0.0, 0.0, 0.0]
-        d_law = [0.0, 0.0, 0.0]  # the estimate (12) acts on
-        integral = self.integral
-        fresh = [False, False, False]
-        for i in range(3):
-            mode = ref.axis_modes[i]
-            if mode == "off":
-                self.enabled[i] = False
-                integral[i] = 0.0
-                u[i] = ar[i]
-                continue
-            inv_t = self._inv_t[i]
-            xe = pos_err[i] if mode == "pos" else 0.0
-            ve = vel_err[i]
-            wi = k1[i] * xe + k2[i] * ve
-            if not self.enabled[i]:
-                self.enabled[i] = fresh[i] = True
-                integral[i] = self._initial_integral(i, wi, ve, ar[i])
-            s = integral[i] + ve
-            u[i] = ar[i] + wi + inv_t * s  # (12)
-            w[i] = wi
-            d_hat[i] = d_law[i] = -m * inv_t * s
-        # Eq (11) with the force of eq (6) over the last step (previous thrust, the attitude at
-        # both ends of the step).
-        q = meas.q_wxyz
-        if self._q_prev is not None:
-            # F_xi / F = R b3 (third column of the rotation matrix), averaged over the step
-            a0, a1, a2, a3 = self._q_prev
-            b0, b1, b2, b3 = q
-            k = 0.5 * self._thrust_prev / m
-            u_act = (-k * 2.0 * (a1 * a3 + a0 * a2 + b1 * b3 + b0 * b2),
-                     -k * 2.0 * (a2 * a3 - a0 * a1 + b2 * b3 - b0 * b1),
-                     g - k * (2.0 - 2.0 * (a1 * a1 + a2 * a2 + b1 * b1 + b2 * b2)))
-        est = self._est
-        for i in range(3):
-            if ref.axis_modes[i] == "off":
-                continue
-            if fresh[i] or self._q_prev is None:
-                est[i] = d_hat[i] / m  # start from the law's estimate
+        xr0, xr1, xr2 = ref.pos_ned_m
+        vr0, vr1, vr2 = ref.vel_ned_m_s
+        ar = ar0, ar1, ar2 = ref.acc_ned_m_s2
+        x0, x1, x2 = meas.pos_ned_m
+        v = v0, v1, v2 = meas.vel_ned_m_s
+        modes = m0, m1, m2 = ref.axis_modes
+        k10, k11, k12, k20, k21, k22, t0, t1, t2, n0, n1, n2 = self._gains
+        pos_err = pe0, pe1, pe2 = (xr0 - x0, xr1 - x1, xr2 - x2)  # (5)
+        vel_err = ve0, ve1, ve2 = (vr0 - v0, vr1 - v1, vr2 - v2)
+        # w = K1 xi_e + K2 v_e, without the position error on a "vel" axis
+        w0 = k10 * (pe0 if m0 == "pos" else 0.0) + k20 * ve0
+        w1 = k11 * (pe1 if m1 == "pos" else 0.0) + k21 * ve1
+        w2 = k12 * (pe2 if m2 == "pos" else 0.0) + k22 * ve2
+        enabled, integral = self.enabled, self.integral
+        fresh = _NO_AXES  # the axes switched on this step
+        switching = False  # an axis is off or switched on
+        if modes is not self._steady:
+            switching = "off" in modes or not (enabled[0] and enabled[1] and enabled[2])
+            if switching:
+                self._steady = None
+                fresh = self._switch_axes(modes, (w0, w1, w2), vel_err, ar)
             else:
-                # backward Euler of the filter; dv over the step = the velocity difference
-                k = dt_s * self._inv_t[i]
-                dv = (v[i] - self._v_prev[i]) / dt_s
-                est[i] = (est[i] + k * (dv - u_act[i])) / (1.0 + k)
-            d_hat[i] = m * est[i]
-        f_raw = (-m * u[0], -m * u[1], m * (g - u[2]))  # F_xi = m (g - u_xi)
+                self._steady = modes
+        # (12); an "off" axis gets its values below
+        i0, i1, i2 = integral
+        s0, s1, s2 = i0 + ve0, i1 + ve1, i2 + ve2
+        u = (ar0 + w0 + t0 * s0, ar1 + w1 + t1 * s1, ar2 + w2 + t2 * s2)
+        d_law = dl0, dl1, dl2 = (n0 * s0, n1 * s1, n2 * s2)  # the estimate (12) acts on
+        # Eq (11) with the force of eq (6) over the last step (previous thrust, the attitude at
+        # both ends of the step); an axis that starts (or every axis, after a reset) starts
+        # from the law's estimate. An "off" axis's filter value is not used: it restarts when
+        # the axis is switched on.
+        q, q_prev = meas.q_wxyz, self._q_prev
+        if q_prev is None:
+            fresh = _ALL_AXES
+        else:
+            # F_xi / F = R b3 (third column of the rotation matrix), averaged over the step
+            a0, a1, a2, a3 = q_prev
+            b0, b1, b2, b3 = q
+            k = 0.5 * self.thrust_n / m  # the previous thrust
+            minus_2k = -k * 2.0
+            ua0 = minus_2k * (a1 * a3 + a0 * a2 + b1 * b3 + b0 * b2)
+            ua1 = minus_2k * (a2 * a3 - a0 * a1 + b2 * b3 - b0 * b1)
+            ua2 = g - k * (2.0 - 2.0 * (a1 * a1 + a2 * a2 + b1 * b1 + b2 * b2))
+            # backward Euler of the filter; dv over the step = the velocity difference
+            p0, p1, p2 = self._v_prev
+            if dt_s != self._dt:
+                self._set_step(dt_s)
+            c0, c1, c2, d0, d1, d2 = self._filter
+        e0, e1, e2 = self._est
+        f0, f1, f2 = fresh
+        est = e0, e1, e2 = (dl0 / m if f0 else (e0 + c0 * ((v0 - p0) / dt_s - ua0)) / d0,
+                            dl1 / m if f1 else (e1 + c1 * ((v1 - p1) / dt_s - ua1)) / d1,
+                            dl2 / m if f2 else (e2 + c2 * ((v2 - p2) / dt_s - ua2)) / d2)
+        d_hat = (m * e0, m * e1, m * e2)
+        if switching:
+            u, d_law, d_hat = _off_axes(modes, ar, u, d_law, d_hat)
+        u0, u1, u2 = u
+        f_raw = (-m * u0, -m * u1, m * (g - u2))  # F_xi = m (g - u_xi)
+        params = self.params
         f, tilt_lim, thrust_lim = limit_force(
-            f_raw, self.params.thrust_min_n, self.params.thrust_max_n, self._tan_tilt)
-        # Conditional integration; a held batch axis steps by a 0/1 factor (x 1.0, + 0.0
-        # exact), one mask per axis.
+            f_raw, params.thrust_min_n, params.thrust_max_n, self._tan_tilt)
+        # Conditional integration: an axis that is off or held by its limit keeps its
+        # integral; a held batch axis steps by a 0/1 factor (x 1.0, + 0.0 exact), one mask
+        # per axis.
+        self.integral = new = [i0 + w0 * dt_s, i1 + w1 * dt_s, i2 + w2 * dt_s]
         hold_xy = thrust_lim | tilt_lim
-        for i in range(3):
-            if self.enabled[i]:
-                hold = hold_xy if i < 2 else thrust_lim
-                if hold is not True:
-                    step = w[i] * dt_s
-                    integral[i] += step if hold is False else step * (hold ^ True)
+        if switching or hold_xy is not False:
+            w = (w0, w1, w2)
+            for i in COMPONENTS:
+                hold = (hold_xy if i < 2 else thrust_lim) if enabled[i] else True
+                if hold is True:
+                    new[i] = integral[i]
+                elif hold is not False:
+                    new[i] = integral[i] + w[i] * dt_s * (hold ^ True)
         self.u_prev = u
-        self._q_prev, self._v_prev = q, v
-        f2 = f[0] * f[0] + f[1] * f[1] + f[2] * f[2]
-        self._thrust_prev = math.sqrt(f2) if f2.__class__ is float else sqrt(f2)
-        self.pos_err, self.vel_err = pos_err, vel_err
-        self.d_xi_hat = (d_hat[0], d_hat[1], d_hat[2])
-        self.d_xi_law = (d_law[0], d_law[1], d_law[2])
+        self._q_prev, self._v_prev, self._est = q, v, est
+        fx, fy, fz = f
+        f2 = fx * fx + fy * fy + fz * fz
+        self.thrust_n = math.sqrt(f2) if f2.__class__ is float else sqrt(f2)
+        self.pos_err, self.vel_err, self.d_xi_hat, self.d_xi_law = pos_err, vel_err, d_hat, d_law
         self.f_xi_raw, self.f_xi = f_raw, f
         self.tilt_limited, self.thrust_limited = tilt_lim, thrust_lim
         return f
+
+    def _set_step(self, dt_s: float) -> None:
+        inv_t = self._inv_t
+        c0, c1, c2 = dt_s * inv_t[0], dt_s * inv_t[1], dt_s * inv_t[2]
+        self._dt, self._filter = dt_s, (c0, c1, c2, 1.0 + c0, 1.0 + c1, 1.0 + c2)
+
+    def _switch_axes(self, modes: tuple[str, str, str], w: Vec3, vel_err: Vec3, acc_ref: Vec3
+                     ) -> tuple[bool, bool, bool]:
+        """An "off" axis is disabled and its integral cleared; an axis switched on this step
+        gets its initial integral (`init`). Returns which axes were switched on."""
+        enabled, integral = self.enabled, self.integral
+        fresh = [False, False, False]
+        for i in COMPONENTS:
+            if modes[i] == "off":
+                enabled[i] = False
+                integral[i] = 0.0
+            elif not enabled[i]:
+                enabled[i] = fresh[i] = True
+                integral[i] = self._initial_integral(i, w[i], vel_err[i], acc_ref[i])
+        return (fresh[0], fresh[1], fresh[2])
 
     def _initial_integral(self, i: int, w: float, ve: float, acc_ref: float) -> float:
         policy = self.params.init

@@ -17,11 +17,13 @@ import numpy as np
 
 from ude_offboard.control import elementwise as ew
 from ude_offboard.control.elementwise import BATCH, SCALAR, ndarray
-from ude_offboard.control.vec import Vec3, cross, dot, norm
+from ude_offboard.control.vec import Vec3, dot, norm
 
 Quat = tuple[float, float, float, float]
 
 IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
+
+_INF = math.inf
 
 
 def quat(q: Sequence[float]) -> Quat:
@@ -48,11 +50,13 @@ def multiply(q: Quat, p: Quat) -> Quat:
 
 
 def conjugate(q: Quat) -> Quat:
-    return (q[0], -q[1], -q[2], -q[3])
+    q0, q1, q2, q3 = q
+    return (q0, -q1, -q2, -q3)
 
 
 def qnorm(q: Quat) -> float:
-    s = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
+    q0, q1, q2, q3 = q
+    s = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3
     return np.sqrt(s) if s.__class__ is ndarray else math.sqrt(s)
 
 
@@ -67,19 +71,21 @@ def normalize(q: Quat, n: float | None = None) -> Quat:
             q = (np.where(bad, 1.0, q[0]), np.where(bad, 0.0, q[1]),
                  np.where(bad, 0.0, q[2]), np.where(bad, 0.0, q[3]))
             n = np.where(bad, 1.0, n)
-    elif n == 0.0 or not math.isfinite(n):
+    elif not 0.0 < n < _INF:  # zero, infinite or NaN
         return IDENTITY
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+    q0, q1, q2, q3 = q
+    return (q0 / n, q1 / n, q2 / n, q3 / n)
 
 
 def rotate(q: Quat, v: Vec3) -> Vec3:
-    """Body -> inertial: q (x) [0, v] (x) q*, expanded to avoid two full products."""
-    w = q[0]
-    u = (q[1], q[2], q[3])
-    t = cross(u, v)
-    t = (2.0 * t[0], 2.0 * t[1], 2.0 * t[2])
-    c = cross(u, t)
-    return (v[0] + w * t[0] + c[0], v[1] + w * t[1] + c[1], v[2] + w * t[2] + c[2])
+    """Body -> inertial: q (x) [0, v] (x) q*, expanded to avoid two full products:
+    v + w t + u x t with t = 2 u x v, q = [w, u]."""
+    w, u0, u1, u2 = q
+    v0, v1, v2 = v
+    t0, t1, t2 = (2.0 * (u1 * v2 - u2 * v1), 2.0 * (u2 * v0 - u0 * v2),
+                  2.0 * (u0 * v1 - u1 * v0))
+    return (v0 + w * t0 + (u1 * t2 - u2 * t1), v1 + w * t1 + (u2 * t0 - u0 * t2),
+            v2 + w * t2 + (u0 * t1 - u1 * t0))
 
 
 def rotate_inverse(q: Quat, v: Vec3) -> Vec3:
@@ -112,19 +118,21 @@ def exp_map(omega: Vec3, dt_s: float) -> Quat:
     which an Euler step of (3) does not.
     """
     half = 0.5 * dt_s
-    hx, hy, hz = omega[0] * half, omega[1] * half, omega[2] * half
+    w0, w1, w2 = omega
+    hx, hy, hz = w0 * half, w1 * half, w2 * half
     theta = hx * hx + hy * hy + hz * hz
-    o = BATCH if theta.__class__ is ndarray else SCALAR
+    batch = theta.__class__ is ndarray
+    o = BATCH if batch else SCALAR
     theta = o.sqrt(theta)
     small = theta < 1e-8
     t = theta
-    if o.batch:
+    if batch:
         t = np.where(small, 1.0, theta)  # the exact form where it is defined
     elif small:
         k = _sinc_taylor(theta)
         return (_cos_taylor(theta), hx * k, hy * k, hz * k)
     k, c = o.sin(t) / t, o.cos(t)
-    if o.batch:  # both forms, selected per element
+    if batch:  # both forms, selected per element
         k = np.where(small, _sinc_taylor(theta), k)
         c = np.where(small, _cos_taylor(theta), c)
     return (c, hx * k, hy * k, hz * k)

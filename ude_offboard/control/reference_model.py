@@ -37,11 +37,18 @@ from ude_offboard.control.vec import ZERO3, Vec3
 
 
 class ReferenceModel:
+    # Slots: the 200 Hz step stores the state here, and a slot store is cheaper.
+    __slots__ = ("_gains", "domega_m", "initialized", "omega_m", "params", "q_m")
+
     def __init__(self, params: ReferenceModelParams) -> None:
         self.params = params
-        self._a1, self._a2 = params.a_m1, params.a_m2
-        self._h_max = {False: _max_substep(params.a_m1, params.a_m2),
-                       True: _max_substep(params.a_m1_attitude_only, params.a_m2_attitude_only)}
+        # Per flight mode (attitude_only): -A_m1 and A_m2 of (14) and the longest sub-step
+        # they allow.
+        self._gains = {
+            False: (*(-a for a in params.a_m1), *params.a_m2,
+                    _max_substep(params.a_m1, params.a_m2)),
+            True: (*(-a for a in params.a_m1_attitude_only), *params.a_m2_attitude_only,
+                   _max_substep(params.a_m1_attitude_only, params.a_m2_attitude_only))}
         self.reset()
 
     def reset(self) -> None:
@@ -55,14 +62,6 @@ class ReferenceModel:
         self.omega_m = omega
         self.initialized = True
 
-    def _domega(self, q_r: Quat, q_m: Quat, w: Vec3) -> Vec3:
-        a1, a2 = self._a1, self._a2
-        t0, t1, t2, t3 = qm.multiply(qm.conjugate(q_r), q_m)
-        k = 2.0 * t0
-        return (-a1[0] * k * t1 - a2[0] * w[0],
-                -a1[1] * k * t2 - a2[1] * w[1],
-                -a1[2] * k * t3 - a2[2] * w[2])
-
     def update(self, dt_s: float, q_r: Quat, q_meas: Quat | None = None,
                omega_meas: Vec3 | None = None,
                attitude_only: bool = False) -> tuple[Quat, Vec3, Vec3]:
@@ -71,26 +70,32 @@ class ReferenceModel:
         On the first call after reset (or `initialize`) the state is the measured attitude and
         rate (if given, else identity and zero) and is not advanced. `attitude_only` selects
         the `*_attitude_only` gains (the state carries over when the gains change)."""
-        p = self.params
-        if attitude_only:
-            self._a1, self._a2 = p.a_m1_attitude_only, p.a_m2_attitude_only
-        else:
-            self._a1, self._a2 = p.a_m1, p.a_m2
+        a0, a1, a2, b0, b1, b2, h_max = self._gains[attitude_only]  # -A_m1, A_m2
+        r0, r1, r2, r3 = q_r
+        q_r_conj = (r0, -r1, -r2, -r3)  # q_r is held over the step
         if not self.initialized:
             self.initialize(q_meas if q_meas is not None else IDENTITY,
                             omega_meas if omega_meas is not None else ZERO3)
+            n = 0
+        elif dt_s <= h_max:
+            n, h = 1, dt_s
         else:
-            h_max = self._h_max[attitude_only]
-            n = 1 if dt_s <= h_max else math.ceil(dt_s / h_max - 1e-9)
+            n = math.ceil(dt_s / h_max - 1e-9)
             h = dt_s / n
-            q_m, w = self.q_m, self.omega_m
-            for _ in range(n):
-                dw = self._domega(q_r, q_m, w)
-                w = (w[0] + h * dw[0], w[1] + h * dw[1], w[2] + h * dw[2])
-                q_m = qm.integrate(q_m, w, h)
-            self.q_m, self.omega_m = q_m, w
-        self.domega_m = self._domega(q_r, self.q_m, self.omega_m)
-        return self.q_m, self.omega_m, self.domega_m
+        q_m, w = self.q_m, self.omega_m
+        while True:  # (14) at the state, then n sub-steps of it
+            t0, t1, t2, t3 = qm.multiply(q_r_conj, q_m)  # q~
+            k = 2.0 * t0
+            w0, w1, w2 = w
+            d0, d1, d2 = a0 * k * t1 - b0 * w0, a1 * k * t2 - b1 * w1, a2 * k * t3 - b2 * w2
+            if not n:
+                break
+            n -= 1
+            w = (w0 + h * d0, w1 + h * d1, w2 + h * d2)
+            q_m = qm.integrate(q_m, w, h)
+        dw = (d0, d1, d2)
+        self.q_m, self.omega_m, self.domega_m = q_m, w, dw
+        return q_m, w, dw
 
 
 def _max_substep(a_m1: Vec3, a_m2: Vec3) -> float:

@@ -30,20 +30,21 @@ from ude_offboard.control.vec import Vec3
 def limit_force(f_xi: Vec3, thrust_min_n: float, thrust_max_n: float,
                 tan_tilt_max: float) -> tuple[Vec3, bool, bool]:
     """Apply the thrust and tilt limits to F_xi; returns (F_xi limited, tilt_limited,
-    thrust_limited)."""
+    thrust_limited). 0 < thrust_min_n < thrust_max_n, as PositionUdeParams checks."""
     fx, fy, fz = f_xi
-    o = BATCH if fz.__class__ is ndarray else SCALAR
-    batch = o.batch
+    batch = fz.__class__ is ndarray
+    o = BATCH if batch else SCALAR
     thrust_limited = (fz < thrust_min_n) | (fz > thrust_max_n)
     if batch or thrust_limited:
         fz = o.clip(fz, thrust_min_n, thrust_max_n)
     h = o.sqrt(fx * fx + fy * fy)
     h_max = fz * tan_tilt_max
     tilt_limited = h > h_max
-    h_thrust = o.sqrt(o.maximum(0.0, thrust_max_n * thrust_max_n - fz * fz))
+    # 0 < fz <= thrust_max_n here (NaN aside): the difference of the squares is >= 0
+    h_thrust = o.sqrt(thrust_max_n * thrust_max_n - fz * fz)
     by_thrust = h_thrust < h_max  # the total thrust bounds the horizontal part
     if batch or by_thrust:
-        h_max = o.minimum(h_max, h_thrust)
+        h_max = o.minimum(h_max, h_thrust) if batch else h_thrust  # the smaller of the two
         thrust_limited = thrust_limited | (by_thrust & (h > h_max))
     over = h > h_max
     if batch:  # a factor of 1 (exact) where not over
@@ -78,12 +79,18 @@ def tilt_quaternion(r_f: Vec3) -> Quat:
     return (c / n, ry / n, -rx / n, 0.0)
 
 
-def attitude_from_force(f_xi: Vec3, yaw_rad: float) -> tuple[float, Quat]:
-    """(F, q_r) for a (limited) F_xi and heading psi_r: eq (13) then the yaw rotation."""
+def attitude_from_force(f_xi: Vec3, yaw_rad: float, thrust_n: float | None = None
+                        ) -> tuple[float, Quat]:
+    """(F, q_r) for a (limited) F_xi and heading psi_r: eq (13) then the yaw rotation.
+    `thrust_n`: F = |F_xi|, when the caller has it already."""
     fx, fy, fz = f_xi
-    f = fx * fx + fy * fy + fz * fz
-    o = BATCH if f.__class__ is ndarray else SCALAR
-    f = o.sqrt(f)
+    if thrust_n is None:
+        f = fx * fx + fy * fy + fz * fz
+        o = BATCH if f.__class__ is ndarray else SCALAR
+        f = o.sqrt(f)
+    else:
+        f = thrust_n
+        o = BATCH if f.__class__ is ndarray else SCALAR
     zero = f == 0.0  # no force: r_F straight up, -(0, 0, 1) / 1
     d = f
     if zero.__class__ is ndarray:

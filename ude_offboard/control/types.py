@@ -23,6 +23,8 @@ from ude_offboard.control.vec import ZERO3, Vec3, is_finite, vec3
 #   feed-forward only, so level flight horizontally and F = m g vertically).
 AXIS_MODES = ("pos", "vel", "off")
 
+_INF = math.inf
+
 
 @dataclass(frozen=True, slots=True)
 class Measurement:
@@ -41,9 +43,13 @@ class Measurement:
 
     def is_finite(self) -> bool:
         """Every value finite (a mask for a batch); one sum, as vec.is_finite."""
-        s = (sum(self.pos_ned_m) + sum(self.vel_ned_m_s) + sum(self.q_wxyz)
-             + sum(self.omega_frd_rad_s) + sum(self.accel_frd_m_s2))
-        return math.isfinite(s) if s.__class__ is float else is_finite((s,))
+        a0, a1, a2 = self.pos_ned_m
+        b0, b1, b2 = self.vel_ned_m_s
+        c0, c1, c2, c3 = self.q_wxyz
+        d0, d1, d2 = self.omega_frd_rad_s
+        e0, e1, e2 = self.accel_frd_m_s2
+        s = a0 + a1 + a2 + b0 + b1 + b2 + c0 + c1 + c2 + c3 + d0 + d1 + d2 + e0 + e1 + e2
+        return -_INF < s < _INF if s.__class__ is float else is_finite((s,))
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,12 +82,15 @@ class Reference:
 
     def is_finite(self) -> bool:
         """Every value finite (a mask for a batch); one sum, as vec.is_finite."""
-        s = sum(self.pos_ned_m) + sum(self.vel_ned_m_s) + sum(self.acc_ned_m_s2) + self.yaw_rad
+        a0, a1, a2 = self.pos_ned_m
+        b0, b1, b2 = self.vel_ned_m_s
+        c0, c1, c2 = self.acc_ned_m_s2
+        s = a0 + a1 + a2 + b0 + b1 + b2 + c0 + c1 + c2 + self.yaw_rad
         if self.attitude_wxyz is not None:
             s = s + sum(self.attitude_wxyz)
         if self.thrust_n is not None:
             s = s + self.thrust_n
-        return math.isfinite(s) if s.__class__ is float else is_finite((s,))
+        return -_INF < s < _INF if s.__class__ is float else is_finite((s,))
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,8 +111,10 @@ class Command:
     saturated: tuple[str, ...] = field(default=())  # names of limits active this step
 
 
-_COMMAND_SLOTS = tuple(Command.__dict__[f].__set__ for f in (  # type: ignore[attr-defined]
-    "thrust_n", "torque_frd_nm", "q_m_wxyz", "omega_m_frd_rad_s", "valid", "saturated"))
+_SET_THRUST, _SET_TORQUE, _SET_Q_M, _SET_OMEGA_M, _SET_VALID, _SET_SATURATED = (
+    Command.__dict__[f].__set__ for f in (  # type: ignore[attr-defined]
+        "thrust_n", "torque_frd_nm", "q_m_wxyz", "omega_m_frd_rad_s", "valid", "saturated"))
+_new = object.__new__
 
 
 def command(thrust_n: float, torque_frd_nm: Vec3, q_m_wxyz: Quat, omega_m_frd_rad_s: Vec3,
@@ -111,14 +122,13 @@ def command(thrust_n: float, torque_frd_nm: Vec3, q_m_wxyz: Quat, omega_m_frd_ra
     """`Command(...)` in half the time (the frozen dataclass's __init__ goes through
     object.__setattr__ per field: 2 us of the 200 Hz step; this sets the slots directly).
     The same object: equal, hashable, frozen."""
-    c = object.__new__(Command)
-    s0, s1, s2, s3, s4, s5 = _COMMAND_SLOTS
-    s0(c, thrust_n)
-    s1(c, torque_frd_nm)
-    s2(c, q_m_wxyz)
-    s3(c, omega_m_frd_rad_s)
-    s4(c, valid)
-    s5(c, saturated)
+    c = _new(Command)
+    _SET_THRUST(c, thrust_n)
+    _SET_TORQUE(c, torque_frd_nm)
+    _SET_Q_M(c, q_m_wxyz)
+    _SET_OMEGA_M(c, omega_m_frd_rad_s)
+    _SET_VALID(c, valid)
+    _SET_SATURATED(c, saturated)
     return c
 
 

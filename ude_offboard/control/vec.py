@@ -17,6 +17,8 @@ Vec3 = tuple[float, float, float]
 
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
+COMPONENTS = (0, 1, 2)  # the indices of a 3-vector, for the per-axis loops of the laws
+
 
 def vec3(v: Sequence[float]) -> Vec3:
     """Coerce any length-3 sequence of numbers to a float tuple (ValueError otherwise);

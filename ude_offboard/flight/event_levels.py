@@ -12,7 +12,7 @@ from __future__ import annotations
 import re
 
 from ude_offboard.flight.verdict import GROUND_CONTACT_EVENT, VERDICT_EVENT, Verdict
-from ude_offboard.link.session import FAULT_EVENTS, EventKind
+from ude_offboard.link.session_events import FAULT_EVENTS, EventKind
 from ude_offboard.log.foxglove import LogLevel
 
 # MAV_SEVERITY: 0 EMERGENCY, 1 ALERT, 2 CRITICAL, 3 ERROR, 4 WARNING, 5 NOTICE, 6 INFO, 7 DEBUG

@@ -46,6 +46,7 @@ from ude_offboard.flight.spec import (
     mission_origin,
     start_mission,
 )
+from ude_offboard.flight.status_line import StatusLine, format_times
 from ude_offboard.flight.verdict import (
     VERDICT_EVENT,
     Verdict,
@@ -55,7 +56,7 @@ from ude_offboard.flight.verdict import (
 from ude_offboard.link import Link, OffboardSession, SessionConfig, get_profile
 from ude_offboard.link.connection import parse_connection
 from ude_offboard.link.serial_budget import check_serial_budget
-from ude_offboard.link.session import EventKind
+from ude_offboard.link.session_events import EventKind
 from ude_offboard.log import FlightLogWriter
 
 SILENT_LINK_S = 10.0  # the link went silent for this long (wall clock): give up
@@ -86,36 +87,6 @@ class FlightResult:
     @property
     def passed(self) -> bool:
         return self.verdict is not None and self.verdict.passed
-
-
-class StatusLine(str):
-    """A line for the `status` callback: the text, printable as it is, with the figures it
-    states as attributes, so that a display can draw them its own way (the CLI: a live line
-    with the mission's progress and ETA on a terminal, cli/display.py). Times are mission
-    time (0 when the session became ACTIVE, docs/design.md §10) beside the vehicle's."""
-
-    event: str  # the event's kind, "" for the periodic status line
-    t_s: float  # vehicle time, s
-    t_mission_s: float | None  # mission time, s; None before the session is ACTIVE
-    plan_s: float  # the mission's planned length, mission s (its progress: t_mission_s / plan_s)
-    stage: str  # the mission stage, or the session's state before and after the mission
-    error_m: float | None  # |position error|, m; None when no reference is flown
-    setpoint_rate_hz: float | None  # setpoints sent over the last vehicle second
-
-    def __new__(cls, text: str, *, event: str, t_s: float, t_mission_s: float | None,
-                plan_s: float, stage: str, error_m: float | None = None,
-                setpoint_rate_hz: float | None = None) -> StatusLine:
-        line = super().__new__(cls, text)
-        line.event, line.t_s, line.t_mission_s = event, t_s, t_mission_s
-        line.plan_s, line.stage, line.error_m = plan_s, stage, error_m
-        line.setpoint_rate_hz = setpoint_rate_hz
-        return line
-
-
-def format_times(t_mission_s: float | None, t_s: float) -> str:
-    """Mission time with the vehicle's beside it, as every status and event line shows them."""
-    mission = "      -" if t_mission_s is None else f"{t_mission_s:7.2f}"
-    return f"{mission} s (vehicle {t_s:7.2f} s)"
 
 
 class Runner:
@@ -152,6 +123,7 @@ class Runner:
         self._t_last_step = 0.0
         self._last_status = 0.0
         self._sent_times: deque[float] = deque(maxlen=400)
+        self._rx_frames: deque[tuple[int, bytes, Any]] = deque()  # received, not yet logged
         self.verdict = VerdictTracker(VerdictRules(max_error_m=spec.max_error_m))
         self._log_base_ns = time.time_ns()
         link.hook = self._on_frame
@@ -169,8 +141,23 @@ class Runner:
     def _on_frame(self, direction: str, t_ns: int, raw: bytes, msg: Any) -> None:
         if direction == "rx" and msg is not None:
             self._rx_ns[id(msg)] = time.time_ns()  # for the receive-to-send latency
+            if self.log is not None:
+                # Logged when the loop takes the message (_log_received): a batch's frames
+                # after the flight's end are not part of it, however many a busy machine
+                # let pile up, and the log holds one record per telemetry tick it holds.
+                self._rx_frames.append((t_ns, raw, msg))
+                return
         if self.log is not None:
             self.log.write_frame(direction, t_ns, raw, msg)
+
+    def _log_received(self, upto: Any = None) -> None:
+        """Log the received frames up to the one of `upto` (all of them with None)."""
+        frames, log = self._rx_frames, self.log
+        while frames and log is not None:
+            t_ns, raw, msg = frames.popleft()
+            log.write_frame("rx", t_ns, raw, msg)
+            if msg is upto:
+                return
 
     def _events(self) -> None:
         for ev in self.session.pop_events():
@@ -257,6 +244,7 @@ class Runner:
             if msgs:
                 last_rx = wall
             for msg in msgs:
+                self._log_received(msg)
                 self._advance_vehicle_clock(msg)
                 now = self._now(wall)
                 known = self.session.vehicle_id is not None
@@ -267,6 +255,9 @@ class Runner:
                     self._step(sample, msg, now)
                 if self.session.done:
                     break  # what came after the end is not part of the flight
+            if self.session.done:
+                self._rx_frames.clear()
+            self._log_received()
             if self.session.vehicle_id is not None:
                 self.result.vehicle_seen = True
             self._send(self.session.tick(self._now(time.monotonic())))
@@ -459,8 +450,9 @@ def fly(spec: FlightSpec, params: ControllerParams | None = None,
     extra["signing"] = {"signed": key is not None,
                         "key_fingerprint": key_fingerprint(key) if key else None}
     log = None
-    if spec.log_path:
-        log = FlightLogWriter(spec.log_path, json_metadata=log_metadata(spec, params, extra))
+    if spec.log_path:  # the log's work in a child process, off this control thread
+        from ude_offboard.log.writer_process import open_log_writer
+        log = open_log_writer(spec.log_path, json_metadata=log_metadata(spec, params, extra))
     try:
         with Link(spec.connect) as link:
             if key is not None:
@@ -482,7 +474,9 @@ def fly(spec: FlightSpec, params: ControllerParams | None = None,
                 while not runner.session.done and time.monotonic() < deadline:
                     for m in link.recv(timeout_s=0.02):
                         runner.session.on_message(m, time.monotonic())
+                    runner._log_received()
                     runner._send(runner.session.tick(time.monotonic()))
+                runner._log_received()
                 runner.result.stopped_cleanly = runner.session.failure is None \
                     and runner.session.done
                 return runner.finish()

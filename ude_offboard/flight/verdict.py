@@ -24,7 +24,7 @@ from typing import Any
 
 from ude_offboard.control.params import check_positive
 from ude_offboard.control.sequence import TAKEOFF
-from ude_offboard.link.session import EventKind
+from ude_offboard.link.session_events import EventKind
 
 GROUND_CONTACT_EVENT = "ground_contact"  # /ude/events kind for a touchdown the vehicle reports
 VERDICT_EVENT = "verdict"

@@ -14,9 +14,7 @@ request; mode and arm confirmed by HEARTBEAT only, commands resent and bounded
 (commands.py); the profile's arming delay waited out before ACTIVE; only the latest fresh
 tick answered, once; fail-stop on stale or slow telemetry, a long round trip, an invalid
 command, a lost HEARTBEAT, a refused request, a mode drop or a disarm (and a LAND where the
-stack only hovers when the stream stops); stop() lands and waits, bounded, for touchdown and
-disarm.
-"""
+stack only hovers when the stream stops); stop() lands and waits for touchdown and disarm."""
 
 from __future__ import annotations
 
@@ -41,7 +39,8 @@ from ude_offboard.link.landing import LandingWatch
 from ude_offboard.link.link_health import RateMeter, RoundTrip, slow_messages
 from ude_offboard.link.param_check import ParamCheck
 from ude_offboard.link.profiles import Output, VehicleProfile
-from ude_offboard.link.session_config import (
+from ude_offboard.link.session_config import SessionConfig
+from ude_offboard.link.session_events import (
     EV_ARMED,
     EV_COMMAND,
     EV_FAILSTOP,
@@ -55,7 +54,6 @@ from ude_offboard.link.session_config import (
     FAULT_EVENTS,
     STREAMING_STATES,
     EventKind,
-    SessionConfig,
     SessionEvent,
     SessionState,
 )
@@ -190,14 +188,15 @@ class OffboardSession:
                 self._last_usable_rx = now_s
                 self.new_ticks += 1
                 self._tick_times.append(now_s)
-                while self._tick_times and self._tick_times[0] < now_s - self.config.rate_window_s:
-                    self._tick_times.popleft()
+                self.tick_rate_hz(now_s)  # drops the ticks older than the window
         return sample
 
     def tick_rate_hz(self, now_s: float) -> float:
         """New telemetry ticks per second over the last rate_window_s (session clock)."""
-        recent = [t for t in self._tick_times if t >= now_s - self.config.rate_window_s]
-        return len(recent) / self.config.rate_window_s
+        times, since = self._tick_times, now_s - self.config.rate_window_s
+        while times and times[0] < since:  # sorted: the session clock never runs back
+            times.popleft()
+        return len(times) / self.config.rate_window_s
 
     def setpoint(self, cmd: Command, sample: TelemetrySample, now_s: float) -> list[Any]:
         """The setpoint answering `sample` (the latest tick), or [] when nothing may be sent.
@@ -258,6 +257,8 @@ class OffboardSession:
                 self._finish_stop(now_s, end)
             return out
         if st in STREAMING_STATES:
+            if st is SessionState.PRESTREAM and (s := self._latest) is not None and s.new_tick:
+                out += self.setpoint(self.idle_command(s), s, now_s)  # design.md §9: the first
             last = self._last_usable_rx
             if last is None or now_s - last > cfg.stale_s:
                 self._failstop(now_s, "telemetry stale: no new tick (vehicle time advancing) "
@@ -327,9 +328,8 @@ class OffboardSession:
         return self.vehicle_armed and not self._armed_by_us
 
     def idle_command(self, sample: TelemetrySample) -> Command:
-        """What to stream before ACTIVE: level at the current heading, zero rates and torque,
-        and zero thrust on the ground or the hover thrust m g in the air (an air start), so
-        neither arming nor the switch to offboard starts with a wound-up controller."""
+        """What to stream before ACTIVE: level at the current heading, no rates or torque, no
+        thrust on the ground or m g in the air: arming and offboard start unwound."""
         yaw = to_euler_zyx(sample.meas.q_wxyz)[2]
         thrust = self.vehicle.hover_thrust_n if self.airborne else 0.0
         return Command(thrust_n=thrust, q_m_wxyz=from_euler_zyx(0.0, 0.0, yaw), valid=True)

@@ -30,7 +30,6 @@ gives no Foxglove-usable type, such as None or a list of lists, are left undecla
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -259,60 +258,61 @@ def decode_json(data: bytes) -> Any:
     return obj
 
 
-_SCAN_VALUE = json.JSONDecoder().scan_once  # json's C scanner: (text, index) -> (value, end)
-
-
 def decode_json_fields(data: bytes, keys: Sequence[str]) -> dict[str, Any]:
     """The top-level ``keys`` of a JSON object written by ``encode_json`` (those it has),
-    decoding nothing else where that is exact, else the whole object.
+    decoding only the members before the first nested object where that is exact, else the
+    whole object.
 
-    A state record holds ~100 numbers and the report needs ~20: JSON parsing is most of the
-    cost of reading a log. The shortcut takes the value after the first ``"key":`` in the
-    text before the first nested object (the first ``{`` after the object's own): that is
-    exactly the top-level member, since a ``"`` that begins ``"key":`` cannot be inside a
-    string (the quote after ``key`` would end it, and only a key is followed by ``:``) unless
-    it is an escaped one (checked). A key found only in the top-level ``nonfinite`` map (its
-    non-finite value was moved there) is put back as ``decode_json`` does. Anything else (a
-    key after a nested object or absent, whitespace after a colon from another writer, a
-    moved value nested in a wanted key) sends the record through ``decode_json`` whole.
+    A state record holds ~100 numbers, half of them in the nested controller record, and the
+    report needs ~20 of the top-level ones: JSON parsing is most of the cost of reading a log.
+    The shortcut parses the text up to the last ``,`` before the first ``{`` after the
+    object's own, closed with ``}``. When that ``{`` opens a nested object, the cut falls
+    between two members and the text parsed is exactly the members before it. When the ``{``
+    is inside a string, the cut falls inside that string too (a ``,`` outside the string
+    would come before the string's opening quote), and what is parsed is an unterminated
+    string: a JSON error, and the record goes through ``decode_json`` whole. A key found only
+    in the top-level ``nonfinite`` map (its non-finite value was moved there) is put back as
+    ``decode_json`` does. Anything else (a key after a nested object or absent, a moved value
+    nested in a wanted key, a number orjson does not take) decodes the whole record.
     """
-    text = data.decode()
-    if text.startswith("{"):
+    found = None
+    if data[:1] == b"{":
         try:
-            found = _top_level_fields(text, keys)
-        except StopIteration:  # not a JSON value where one was expected
+            found = _top_level_fields(data, keys)
+        except (orjson.JSONDecodeError, StopIteration):
             found = None
-        if found is not None:
-            return found
+    if found is not None:
+        return found
     obj = decode_json(data)
     return {k: obj[k] for k in keys if k in obj} if isinstance(obj, dict) else {}
 
 
-_NONFINITE_MARKER = f'"{NONFINITE_KEY}":'
+_NONFINITE_MARKER = f'"{NONFINITE_KEY}":'.encode()
+_SCAN_VALUE = json.JSONDecoder().scan_once  # json's C scanner: (text, index) -> (value, end)
 
 
-@functools.lru_cache(maxsize=64)
-def _key_patterns(keys: tuple[str, ...]) -> tuple[tuple[str, str, int], ...]:
-    return tuple((key, f'"{key}":', len(key) + 3) for key in keys)
-
-
-def _top_level_fields(text: str, keys: Sequence[str]) -> dict[str, Any] | None:
-    nested = text.find("{", 1)
+def _top_level_fields(data: bytes, keys: Sequence[str]) -> dict[str, Any] | None:
+    nested = data.find(b"{", 1)
     if nested < 0:
-        nested = len(text)
+        head = orjson.loads(data)
+    else:
+        cut = data.rfind(b",", 0, nested)
+        if cut < 0:
+            return None
+        head = orjson.loads(data[:cut] + b"}")
     nonfinite: dict[str, Any] | None = None
-    at = text.rfind(_NONFINITE_MARKER)
+    at = data.rfind(_NONFINITE_MARKER)
     if at >= 0:
+        text = data.decode()
+        at = text.rfind(_NONFINITE_MARKER.decode())
         value, end = _SCAN_VALUE(text, at + len(_NONFINITE_MARKER))
         if end != len(text) - 1 or not isinstance(value, dict):
             return None  # not the top-level map, the last member encode_json writes
         nonfinite = value
     out: dict[str, Any] = {}
-    find, scan = text.find, _SCAN_VALUE
-    for key, pattern, n in _key_patterns(tuple(keys)):
-        i = find(pattern, 0, nested)
-        if i > 0 and text[i - 1] != "\\":
-            out[key] = scan(text, i + n)[0]
+    for key in keys:
+        if key in head:
+            out[key] = head[key]
         elif nonfinite is not None and key in nonfinite:
             out[key] = _unmarked(nonfinite[key])
         else:

@@ -14,6 +14,11 @@ POSE_TOPIC: dict[str, str] = {"actual": "/pose/actual", "reference": "/pose/refe
 PATH_TOPIC = "/reference/path"  # the planned path, once, when the flight starts
 TF_TOPIC = "/tf"  # world (ENU) -> ned, ned -> base_link, ned -> reference
 TOOL_METADATA = "ude_offboard"  # the metadata record naming the writer and its dialect
+# PX4's onboard topics `import FLIGHT.ulg --into LOG` adds by default (log/ulog_import.py)
+ULOG_TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_rates_setpoint",
+               "vehicle_local_position", "actuator_outputs", "actuator_motors",
+               "estimator_status")
+ESTIMATES = ("companion", "ulog")  # `report --estimate`: whose position and attitude
 
 
 def decoded_topic(direction: Direction, name: str) -> str:

@@ -58,15 +58,12 @@ from mcap.writer import CompressionType, Writer
 from ude_offboard.errors import ConfigError, LogError
 from ude_offboard.log import foxglove, schemas
 from ude_offboard.log.reader import FlightLogContents, read_log
+from ude_offboard.log.topics import ULOG_TOPICS
 
-ULOG_TOPICS = ("vehicle_attitude", "vehicle_attitude_setpoint", "vehicle_rates_setpoint",
-               "vehicle_local_position", "actuator_outputs", "actuator_motors",
-               "estimator_status")
 ULOG_TOPIC_PREFIX = "/px4/"
 PX4_POSE_TOPIC = "/px4/pose"
 IMPORT_METADATA = "ulog_import"
 INFO_METADATA = "px4_ulog_info"
-ESTIMATES = ("companion", "ulog")  # `report --estimate`: whose position and attitude
 
 _MAGIC = b"ULog\x01\x12\x35"
 _HEADER_BYTES = 16

@@ -49,6 +49,20 @@ once 1.5 x ``flush_interval_s`` has passed (logs without state records). A SIGKI
 loses at most the last ~0.5 s (~0.75 s for frame-only logs); the reader recovers every complete
 chunk of a truncated file. The check runs on writes, so an idle writer keeps its last data
 buffered: call ``flush()`` when the loop pauses.
+
+Two modes, one file. This class writes in the calling thread: the library's writer, the tlog
+and ULog importers', the tests'. The flight runner uses ``BackgroundLogWriter``
+(log/writer_process.py, docs/design.md §6), which does in the caller only what must be done
+at the call (the argument checks, the records that copy caller-owned objects, a clock reading)
+and sends each tick's calls in one batch to a child process running this class on the file:
+in a lockstep flight the log cost the control thread ~45 % of its CPU, and the vehicle and
+the companion take turns, so the second core is the one real parallelism there is. For that
+the work is split at the encoded records: the module functions ``check_options``,
+``metadata_record``, ``json_metadata_text``, ``encode_record``, ``event_records`` and
+``path_record`` build what the public methods write, and ``write_state_record``,
+``write_event_records``, ``write_path_record`` and ``write_json_metadata_text`` write it, so
+both modes run the same code and the same calls give the same bytes. ``file`` writes to an
+already open file (the child's, opened by its parent).
 """
 
 from __future__ import annotations
@@ -60,7 +74,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from types import TracebackType
-from typing import Any, Literal
+from typing import Any, BinaryIO, Literal
 
 from mcap import __version__ as mcap_version
 from mcap.writer import CompressionType, Writer
@@ -84,7 +98,7 @@ from ude_offboard.log.topics import (
 
 RAW_ENCODING = "mavlink"
 LOG_FORMAT_VERSION = "1"
-_MAX_PENDING = 64  # queued frames before they are encoded anyway
+MAX_PENDING = 64  # queued frames before they are encoded anyway
 
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
@@ -103,9 +117,65 @@ def _vehicle_time_ns(msg: Any) -> int | None:
     return None
 
 
-def _check_time(t_ns: object) -> None:
+def check_time(t_ns: object) -> None:
+    """LogError unless ``t_ns`` is int nanoseconds in [0, 2**64) (an MCAP time)."""
     if not isinstance(t_ns, int) or isinstance(t_ns, bool) or not 0 <= t_ns < 2**64:
         raise LogError(f"time: expected int nanoseconds in [0, 2**64), found {t_ns!r}")
+
+
+def check_options(compression: str, flush_interval_s: float, dialect: str) -> Any:
+    """The writer's options checked; returns the dialect's pymavlink module."""
+    if compression not in _COMPRESSION:
+        raise LogError(
+            f"compression: expected one of {sorted(_COMPRESSION)}, found {compression!r}"
+        )
+    if not flush_interval_s > 0:
+        raise LogError(f"flush_interval_s: expected > 0, found {flush_interval_s!r}")
+    try:
+        return importlib.import_module(f"pymavlink.dialects.v20.{dialect}")
+    except ImportError as e:
+        raise LogError(f"dialect: expected a pymavlink v2 dialect, found {dialect!r}") from e
+
+
+def metadata_record(name: str, data: Mapping[str, str]) -> dict[str, str]:
+    """An MCAP metadata record's content, checked to be str -> str."""
+    for key, value in data.items():
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise LogError(
+                f"metadata {name!r}: expected str -> str, found {key!r}: {type(value).__name__}"
+            )
+    return dict(data)
+
+
+def json_metadata_text(name: str, obj: Any) -> str:
+    """The JSON text of a ``json_metadata`` record (keys sorted, finite numbers only)."""
+    try:
+        return json.dumps(obj, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError) as e:
+        raise LogError(f"json metadata {name!r}: expected a finite JSON-able value: {e}") from e
+
+
+def encode_record(obj: Mapping[str, Any]) -> bytes:
+    """A JSON record's payload (schemas.encode_json); LogError for a value JSON cannot hold."""
+    try:
+        return schemas.encode_json(obj)
+    except (TypeError, ValueError) as e:
+        raise LogError(f"log record: expected JSON-able values, found {e}") from e
+
+
+def event_records(log_time_ns: int, kind: str, text: str, level: LogLevel,
+                  fields: Mapping[str, Any]) -> tuple[bytes, bytes]:
+    """The payloads of one event: its /ude/events record and its foxglove.Log."""
+    check_time(log_time_ns)
+    event = encode_record({"kind": kind, "text": text, **fields})
+    log = encode_record(foxglove.log_message(log_time_ns, LogLevel(level), text, kind))
+    return event, log
+
+
+def path_record(log_time_ns: int,
+                poses: Sequence[tuple[Sequence[float], Sequence[float]]]) -> bytes:
+    """The payload of the planned path's foxglove.PosesInFrame."""
+    return encode_record(foxglove.poses_in_frame(log_time_ns, poses))
 
 
 def _pymavlink_version() -> str:
@@ -125,7 +195,8 @@ class FlightLogWriter:
     resolved config, the vehicle profile, ...). ``flush_interval_s``: crash-loss bound (see the
     module docstring). ``chunk_size``: a chunk is also closed beyond this many bytes.
     ``compression``: "zstd", "lz4" or "none". ``dialect``: pymavlink v2 dialect used to decode
-    frames written without a decoded message.
+    frames written without a decoded message. ``file``: an open binary file to write instead
+    of creating ``path`` (which then only names it in messages); closed by ``close()``.
     """
 
     def __init__(
@@ -140,17 +211,9 @@ class FlightLogWriter:
         dialect: str = "ardupilotmega",
         tf_interval_s: float = 1.0,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        file: BinaryIO | None = None,
     ) -> None:
-        if compression not in _COMPRESSION:
-            raise LogError(
-                f"compression: expected one of {sorted(_COMPRESSION)}, found {compression!r}"
-            )
-        if not flush_interval_s > 0:
-            raise LogError(f"flush_interval_s: expected > 0, found {flush_interval_s!r}")
-        try:
-            module = importlib.import_module(f"pymavlink.dialects.v20.{dialect}")
-        except ImportError as e:
-            raise LogError(f"dialect: expected a pymavlink v2 dialect, found {dialect!r}") from e
+        module = check_options(compression, flush_interval_s, dialect)
         self.path = os.fspath(path)
         self._mav = module.MAVLink(None)
         self._mav.robust_parsing = True
@@ -170,10 +233,14 @@ class FlightLogWriter:
         self._pending: list[tuple[Direction, int, bytes, Any, int | None]] = []
         self._closed = False
         self.message_count = 0
-        try:
-            self._file = open(self.path, "wb")
-        except OSError as e:
-            raise LogError(f"cannot create log file {self.path}: {e}", path=str(self.path)) from e
+        if file is not None:
+            self._file = file
+        else:
+            try:
+                self._file = open(self.path, "wb")
+            except OSError as e:
+                raise LogError(f"cannot create log file {self.path}: {e}",
+                               path=str(self.path)) from e
         self._mcap = Writer(
             self._file,
             chunk_size=chunk_size,
@@ -181,7 +248,7 @@ class FlightLogWriter:
         )
         try:
             self._mcap.start(profile="", library=f"ude-offboard/{__version__}")
-            self._add_metadata(
+            self._mcap.add_metadata(
                 TOOL_METADATA,
                 {
                     "package": "ude-offboard",
@@ -198,9 +265,9 @@ class FlightLogWriter:
                 },
             )
             for name, data in (metadata or {}).items():
-                self._add_metadata(name, data)
+                self._mcap.add_metadata(name, metadata_record(name, data))
             for name, obj in (json_metadata or {}).items():
-                self._add_json_metadata(name, obj)
+                self._add_json_text(name, json_metadata_text(name, obj))
             self._file.flush()
         except BaseException:
             self._file.close()
@@ -223,27 +290,19 @@ class FlightLogWriter:
         return self._closed
 
     # -- metadata --------------------------------------------------------------------------
-    def _add_metadata(self, name: str, data: Mapping[str, str]) -> None:
-        for key, value in data.items():
-            if not isinstance(key, str) or not isinstance(value, str):
-                raise LogError(
-                    f"metadata {name!r}: expected str -> str, found {key!r}: {type(value).__name__}"
-                )
-        self._mcap.add_metadata(name, dict(data))
-
-    def _add_json_metadata(self, name: str, obj: Any) -> None:
-        try:
-            text = json.dumps(obj, sort_keys=True, allow_nan=False)
-        except (TypeError, ValueError) as e:
-            raise LogError(f"json metadata {name!r}: expected a finite JSON-able value: {e}") from e
+    def _add_json_text(self, name: str, text: str) -> None:
         self._mcap.add_metadata(name, {"encoding": "json", "json": text})
 
     def write_json_metadata(self, name: str, obj: Any) -> None:
         """Add one metadata record holding a JSON document (read with metadata_json(name));
         the flight's verdict is written so at its end."""
+        self.write_json_metadata_text(name, json_metadata_text(name, obj))
+
+    def write_json_metadata_text(self, name: str, text: str) -> None:
+        """``write_json_metadata`` with the document already encoded (``json_metadata_text``)."""
         with self._lock:
             self._check_open()
-            self._guard(self._add_json_metadata, name, obj)
+            self._guard(self._add_json_text, name, text)
 
     # -- messages --------------------------------------------------------------------------
     def write_frame(
@@ -264,16 +323,16 @@ class FlightLogWriter:
         """
         if direction not in RAW_TOPIC:
             raise LogError(f"direction: expected 'rx' or 'tx', found {direction!r}")
-        _check_time(log_time_ns)
+        check_time(log_time_ns)
         if publish_time_ns is not None:
-            _check_time(publish_time_ns)
+            check_time(publish_time_ns)
         data = bytes(frame)
         with self._lock:
             self._check_open()
             pending = self._pending
             pending.append((direction, log_time_ns, data, msg, publish_time_ns))
             if (
-                len(pending) >= _MAX_PENDING
+                len(pending) >= MAX_PENDING
                 or abs(log_time_ns - pending[0][1]) >= self._frame_flush_interval_ns
                 or self._clock_ns() - self._last_flush_clock >= self._frame_flush_interval_ns
             ):
@@ -309,31 +368,41 @@ class FlightLogWriter:
         self, log_time_ns: int, state: Mapping[str, Any], publish_time_ns: int | None = None
     ) -> None:
         """Log one control step's internals (a mapping of JSON-able values) on /ude/state."""
+        self.write_state_record(log_time_ns, encode_record(state), publish_time_ns,
+                                lambda: schemas.state_json_schema(state))
+
+    def write_state_record(self, log_time_ns: int, payload: bytes,
+                           publish_time_ns: int | None,
+                           schema: Callable[[], Mapping[str, Any]]) -> None:
+        """``write_state`` with the record already encoded (``encode_record``); ``schema``
+        gives the channel's schema (``schemas.state_json_schema`` of the first record), asked
+        for only when the channel is registered."""
         with self._lock:
             self._check_open()
             channel = self._channels.get(STATE_TOPIC)
             if channel is None:
-                channel = self._register_json(
-                    STATE_TOPIC, "ude.State", schemas.state_json_schema(state)
-                )
-            self._write_json(channel, log_time_ns, state, publish_time_ns)
+                channel = self._register_json(STATE_TOPIC, "ude.State", schema())
+            self._write_payload(channel, log_time_ns, payload, publish_time_ns)
 
     def write_event(self, log_time_ns: int, kind: str, text: str,
                     level: LogLevel = LogLevel.INFO, **fields: Any) -> None:
         """Log an event (mode drop, failsafe, stage change, ...) on /ude/events, and as a
         foxglove.Log of ``level`` named ``kind`` on /log."""
+        self.write_event_records(log_time_ns,
+                                 *event_records(log_time_ns, kind, text, level, fields))
+
+    def write_event_records(self, log_time_ns: int, event: bytes, log: bytes) -> None:
+        """``write_event`` with its two records already encoded (``event_records``)."""
         with self._lock:
             self._check_open()
             channel = self._channels.get(EVENTS_TOPIC)
             if channel is None:
                 channel = self._register_json(EVENTS_TOPIC, "ude.Event", schemas.EVENT_SCHEMA)
-            self._write_json(channel, log_time_ns, {"kind": kind, "text": text, **fields}, None)
+            self._write_payload(channel, log_time_ns, event, None)
             channel = self._channels.get(LOG_TOPIC)
             if channel is None:
                 channel = self._register_json(LOG_TOPIC, "foxglove.Log", foxglove.LOG_SCHEMA)
-            self._write_json(channel, log_time_ns,
-                             foxglove.log_message(log_time_ns, LogLevel(level), text, kind),
-                             None)
+            self._write_payload(channel, log_time_ns, log, None)
             # events are rare and precious: never leave one in the buffer
             self._flush_now()
 
@@ -342,6 +411,10 @@ class FlightLogWriter:
     ) -> None:
         """Log the planned path, (NED position, FRD -> NED q) pairs, as one
         foxglove.PosesInFrame (frame "ned") on /reference/path."""
+        self.write_path_record(log_time_ns, path_record(log_time_ns, poses))
+
+    def write_path_record(self, log_time_ns: int, payload: bytes) -> None:
+        """``write_path`` with the record already encoded (``path_record``)."""
         with self._lock:
             self._check_open()
             channel = self._channels.get(PATH_TOPIC)
@@ -349,8 +422,7 @@ class FlightLogWriter:
                 channel = self._register_json(
                     PATH_TOPIC, "foxglove.PosesInFrame", foxglove.POSES_IN_FRAME_SCHEMA
                 )
-            self._write_json(channel, log_time_ns,
-                             foxglove.poses_in_frame(log_time_ns, poses), None)
+            self._write_payload(channel, log_time_ns, payload, None)
 
     def write_pose(
         self,
@@ -478,14 +550,19 @@ class FlightLogWriter:
         obj: Mapping[str, Any],
         publish_time_ns: int | None,
     ) -> None:
-        _check_time(log_time_ns)
+        self._write_payload(channel, log_time_ns, encode_record(obj), publish_time_ns)
+
+    def _write_payload(
+        self,
+        channel: int,
+        log_time_ns: int,
+        payload: bytes,
+        publish_time_ns: int | None,
+    ) -> None:
+        check_time(log_time_ns)
         if publish_time_ns is not None:
-            _check_time(publish_time_ns)
+            check_time(publish_time_ns)
         self._drain()
-        try:
-            payload = schemas.encode_json(obj)
-        except (TypeError, ValueError) as e:
-            raise LogError(f"log record: expected JSON-able values, found {e}") from e
         self._guard(
             self._add,
             channel,
