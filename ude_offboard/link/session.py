@@ -258,7 +258,7 @@ class OffboardSession:
             return out
         if st in STREAMING_STATES:
             if st is SessionState.PRESTREAM and (s := self._latest) is not None and s.new_tick:
-                out += self.setpoint(self.idle_command(s), s, now_s)  # design.md §9: the first
+                out += self.setpoint(self.idle_command(s), s, now_s)  # it brought PRESTREAM (§9)
             last = self._last_usable_rx
             if last is None or now_s - last > cfg.stale_s:
                 self._failstop(now_s, "telemetry stale: no new tick (vehicle time advancing) "

@@ -57,10 +57,11 @@ at the call (the argument checks, the records that copy caller-owned objects, a 
 and sends each tick's calls in one batch to a child process running this class on the file:
 in a lockstep flight the log cost the control thread ~45 % of its CPU, and the vehicle and
 the companion take turns, so the second core is the one real parallelism there is. For that
-the work is split at the encoded records: the module functions ``check_options``,
-``metadata_record``, ``json_metadata_text``, ``encode_record``, ``event_records`` and
-``path_record`` build what the public methods write, and ``write_state_record``,
-``write_event_records``, ``write_path_record`` and ``write_json_metadata_text`` write it, so
+the work is split at the encoded records: ``check_options`` and the functions of
+writer_calls.py (``metadata_record``, ``json_metadata_text``, ``encode_record``,
+``event_records``, ``path_record``, the argument checks) build what the public methods
+write, and ``write_state_record``, ``write_event_records``, ``write_path_record`` and
+``write_json_metadata_text`` write it, so
 both modes run the same code and the same calls give the same bytes. ``file`` writes to an
 already open file (the child's, opened by its parent).
 """
@@ -68,12 +69,10 @@ already open file (the child's, opened by its parent).
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from types import TracebackType
 from typing import Any, BinaryIO, Literal
 
 from mcap import __version__ as mcap_version
@@ -87,13 +86,23 @@ from ude_offboard.log.topics import (
     EVENTS_TOPIC,
     LOG_TOPIC,
     PATH_TOPIC,
-    POSE_TOPIC,
     RAW_TOPIC,
     STATE_TOPIC,
     TF_TOPIC,
     TOOL_METADATA,
     Direction,
     decoded_topic,
+)
+from ude_offboard.log.writer_calls import (
+    ClosingWriter,
+    check_frame,
+    check_time,
+    encode_record,
+    event_records,
+    json_metadata_text,
+    metadata_record,
+    path_record,
+    pose_topic,
 )
 
 RAW_ENCODING = "mavlink"
@@ -117,12 +126,6 @@ def _vehicle_time_ns(msg: Any) -> int | None:
     return None
 
 
-def check_time(t_ns: object) -> None:
-    """LogError unless ``t_ns`` is int nanoseconds in [0, 2**64) (an MCAP time)."""
-    if not isinstance(t_ns, int) or isinstance(t_ns, bool) or not 0 <= t_ns < 2**64:
-        raise LogError(f"time: expected int nanoseconds in [0, 2**64), found {t_ns!r}")
-
-
 def check_options(compression: str, flush_interval_s: float, dialect: str) -> Any:
     """The writer's options checked; returns the dialect's pymavlink module."""
     if compression not in _COMPRESSION:
@@ -137,47 +140,6 @@ def check_options(compression: str, flush_interval_s: float, dialect: str) -> An
         raise LogError(f"dialect: expected a pymavlink v2 dialect, found {dialect!r}") from e
 
 
-def metadata_record(name: str, data: Mapping[str, str]) -> dict[str, str]:
-    """An MCAP metadata record's content, checked to be str -> str."""
-    for key, value in data.items():
-        if not isinstance(key, str) or not isinstance(value, str):
-            raise LogError(
-                f"metadata {name!r}: expected str -> str, found {key!r}: {type(value).__name__}"
-            )
-    return dict(data)
-
-
-def json_metadata_text(name: str, obj: Any) -> str:
-    """The JSON text of a ``json_metadata`` record (keys sorted, finite numbers only)."""
-    try:
-        return json.dumps(obj, sort_keys=True, allow_nan=False)
-    except (TypeError, ValueError) as e:
-        raise LogError(f"json metadata {name!r}: expected a finite JSON-able value: {e}") from e
-
-
-def encode_record(obj: Mapping[str, Any]) -> bytes:
-    """A JSON record's payload (schemas.encode_json); LogError for a value JSON cannot hold."""
-    try:
-        return schemas.encode_json(obj)
-    except (TypeError, ValueError) as e:
-        raise LogError(f"log record: expected JSON-able values, found {e}") from e
-
-
-def event_records(log_time_ns: int, kind: str, text: str, level: LogLevel,
-                  fields: Mapping[str, Any]) -> tuple[bytes, bytes]:
-    """The payloads of one event: its /ude/events record and its foxglove.Log."""
-    check_time(log_time_ns)
-    event = encode_record({"kind": kind, "text": text, **fields})
-    log = encode_record(foxglove.log_message(log_time_ns, LogLevel(level), text, kind))
-    return event, log
-
-
-def path_record(log_time_ns: int,
-                poses: Sequence[tuple[Sequence[float], Sequence[float]]]) -> bytes:
-    """The payload of the planned path's foxglove.PosesInFrame."""
-    return encode_record(foxglove.poses_in_frame(log_time_ns, poses))
-
-
 def _pymavlink_version() -> str:
     try:
         from importlib.metadata import version
@@ -187,7 +149,7 @@ def _pymavlink_version() -> str:
         return "unknown"
 
 
-class FlightLogWriter:
+class FlightLogWriter(ClosingWriter):
     """Writes one flight's MCAP log. Thread-safe; use as a context manager.
 
     ``path``: the .mcap file (created or overwritten). ``metadata``: MCAP metadata records,
@@ -273,22 +235,6 @@ class FlightLogWriter:
             self._file.close()
             raise
 
-    # -- context manager -------------------------------------------------------------------
-    def __enter__(self) -> FlightLogWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
     # -- metadata --------------------------------------------------------------------------
     def _add_json_text(self, name: str, text: str) -> None:
         self._mcap.add_metadata(name, {"encoding": "json", "json": text})
@@ -321,11 +267,7 @@ class FlightLogWriter:
         or event write (or after 64 frames, or 1.5 x ``flush_interval_s``), so the receive
         path pays about a microsecond; ``msg`` must not be changed afterwards.
         """
-        if direction not in RAW_TOPIC:
-            raise LogError(f"direction: expected 'rx' or 'tx', found {direction!r}")
-        check_time(log_time_ns)
-        if publish_time_ns is not None:
-            check_time(publish_time_ns)
+        check_frame(direction, log_time_ns, publish_time_ns)
         data = bytes(frame)
         with self._lock:
             self._check_open()
@@ -437,9 +379,7 @@ class FlightLogWriter:
         The first pose, and then one per ``tf_interval_s`` of log time, also writes the
         world (ENU) -> ned transform on /tf.
         """
-        topic = POSE_TOPIC.get(which)
-        if topic is None:
-            raise LogError(f"pose: expected 'actual' or 'reference', found {which!r}")
+        topic = pose_topic(which)
         child = foxglove.BODY_FRAME if which == "actual" else foxglove.REFERENCE_FRAME
         with self._lock:
             self._check_open()

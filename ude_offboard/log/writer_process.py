@@ -61,23 +61,23 @@ import time
 import weakref
 from collections.abc import Callable, Mapping, Sequence
 from operator import attrgetter
-from types import TracebackType
 from typing import Any, Literal
 
 from ude_offboard.errors import LogError
 from ude_offboard.log import schemas, writer_zygote
 from ude_offboard.log.foxglove import LogLevel
-from ude_offboard.log.topics import POSE_TOPIC, RAW_TOPIC, Direction
-from ude_offboard.log.writer import (
-    MAX_PENDING,
-    FlightLogWriter,
-    check_options,
+from ude_offboard.log.topics import Direction
+from ude_offboard.log.writer import MAX_PENDING, FlightLogWriter, check_options
+from ude_offboard.log.writer_calls import (
+    ClosingWriter,
+    check_frame,
     check_time,
     encode_record,
     event_records,
     json_metadata_text,
     metadata_record,
     path_record,
+    pose_topic,
 )
 from ude_offboard.log.writer_child import (
     CLASS,
@@ -115,7 +115,7 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view):]
 
 
-class BackgroundLogWriter:
+class BackgroundLogWriter(ClosingWriter):
     """FlightLogWriter's API, its work done in a child process (see the module docstring).
 
     The arguments are FlightLogWriter's; ``clock_ns`` is read once per call, in this process.
@@ -201,22 +201,6 @@ class BackgroundLogWriter:
         self._fds = weakref.finalize(self, _close_fds, data_w, reply, self._signal)
         self._fds.atexit = False  # shutdown() closes the writers at exit, then the zygote
 
-    # -- context manager -------------------------------------------------------------------
-    def __enter__(self) -> BackgroundLogWriter:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    @property
-    def closed(self) -> bool:
-        return self._closed
-
     @property
     def pid(self) -> int | None:
         """The child's process id (None if it never started)."""
@@ -237,11 +221,7 @@ class BackgroundLogWriter:
         publish_time_ns: int | None = None,
     ) -> None:
         """FlightLogWriter.write_frame. ``msg``'s fields are read now."""
-        if direction not in RAW_TOPIC:
-            raise LogError(f"direction: expected 'rx' or 'tx', found {direction!r}")
-        check_time(log_time_ns)
-        if publish_time_ns is not None:
-            check_time(publish_time_ns)
+        check_frame(direction, log_time_ns, publish_time_ns)
         data = bytes(frame)
         with self._lock:
             self._check_open()
@@ -301,8 +281,7 @@ class BackgroundLogWriter:
     ) -> None:
         """FlightLogWriter.write_pose (the pose, its transforms and world -> ned are made in
         the child)."""
-        if POSE_TOPIC.get(which) is None:
-            raise LogError(f"pose: expected 'actual' or 'reference', found {which!r}")
+        pose_topic(which)
         check_time(log_time_ns)
         pos, q = tuple(pos_ned_m), tuple(q_wxyz)
         with self._lock:
