@@ -270,6 +270,49 @@ def test_a_flight_whose_log_fails_does_not_return_a_result() -> None:
     assert isinstance(raised.value.__context__, LogError)
 
 
+def test_the_caller_waits_for_a_child_that_lags(tmp_path: Path) -> None:
+    import threading
+
+    path = tmp_path / "lag.mcap"
+    log = BackgroundLogWriter(path)
+    log.write_state(T0_NS, {"k": 0})
+    pid = log.pid  # read before the calls wait (it takes the writer's lock)
+    assert pid is not None
+    os.kill(pid, signal.SIGSTOP)  # a child that gets no CPU
+    written: list[int] = []
+
+    def flight() -> None:
+        for k in range(1, 3 * wp.MAX_LAG_BATCHES):
+            log.write_state(T0_NS + k, {"k": k})
+            written.append(k)
+
+    calls = threading.Thread(target=flight)
+    calls.start()
+    time.sleep(0.5)
+    held = len(written)
+    os.kill(pid, signal.SIGCONT)
+    calls.join(10.0)
+    log.close()
+    assert wp.MAX_LAG_BATCHES - 2 <= held <= wp.MAX_LAG_BATCHES + 1
+    assert [m.value["k"] for m in read_log(path).state()] == list(range(3 * wp.MAX_LAG_BATCHES))
+
+
+def test_a_stalled_child_is_a_log_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(wp, "FLUSH_TIMEOUT_S", 0.3)
+    log = BackgroundLogWriter(tmp_path / "stalled.mcap")
+    log.write_state(T0_NS, {"k": 0})
+    pid = log.pid
+    assert pid is not None
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        with pytest.raises(LogError, match="stalled"):
+            for k in range(1, 2 * wp.MAX_LAG_BATCHES):
+                log.write_state(T0_NS + k, {"k": k})
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    log.close()
+
+
 def test_the_child_ignores_ctrl_c_and_the_parent_closes_it(tmp_path: Path) -> None:
     path = tmp_path / "int.mcap"
     with BackgroundLogWriter(path) as log:

@@ -36,6 +36,11 @@ CLOSE = 8  # (kind, clock)
 
 LENGTH = struct.Struct("<I")
 PIPE_BYTES = 1 << 20  # the batch pipe's buffer (Linux): ~400 ticks before the parent waits
+# The shared page: byte 0 counts the replies sent (mod 256), the parent's cue to read them;
+# DONE_AT holds the batches replayed (mod 2**32), which bounds how far the child may lag.
+DONE = struct.Struct("<I")
+DONE_AT = 8
+MAX_LAG_BATCHES = 64  # batches sent and not replayed before the parent waits (~0.3 s of ticks)
 POLL_S = 0.004  # the child's look at the pipe while batches come
 IDLE_S = 0.2  # ... and how long without one before it waits for the next instead
 _MAX_REPORTS = 8  # errors the child reports at once; later ones are counted
@@ -130,7 +135,7 @@ class _Reporter:
 
     def __init__(self, sock: socket.socket, page: mmap.mmap) -> None:
         self.sock = sock
-        self.page = page  # page[0]: replies sent, mod 256 (the parent's cue to read them)
+        self.page = page  # page[0]: replies sent, mod 256 (see DONE_AT)
         self.sent = 0
         self.counted = 0
         self.first_counted: tuple[str, str | None] = ("", None)
@@ -217,11 +222,14 @@ def child_main(file_fd: int, data_fd: int, reply_fd: int, signal_fd: int,
             file.close()
         except OSError:  # the error just reported, again
             pass
+    done = 0
     for payload in _batches(data_fd):
+        done = (done + 1) & 0xFFFFFFFF
         try:
             batch = pickle.loads(payload)
         except Exception as e:
             reporter.error(e, path)
+            DONE.pack_into(page, DONE_AT, done)
             continue
         closing = False
         for rec in batch:
@@ -242,6 +250,7 @@ def child_main(file_fd: int, data_fd: int, reply_fd: int, signal_fd: int,
                 token = rec[2] if rec[0] == FLUSH else None
             if token is not None:
                 reporter.send(("flushed", token))
+        DONE.pack_into(page, DONE_AT, done)
         if closing:
             break
     os.close(data_fd)

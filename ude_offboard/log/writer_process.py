@@ -38,7 +38,10 @@ when the pipe closes.
 Errors: the child reports its first errors (an I/O error such as a full disk, a value it
 cannot encode) at once and counts the rest; the parent raises the first as a LogError at its
 next batch (the next ``write_state``, event, flush), or at ``close()``, which raises one not
-raised yet. Nothing blocks on a report: the child sends at most a few.
+raised yet. Nothing blocks on a report: the child sends at most a few. The child counts the
+batches it has replayed in a page shared with the parent, and the parent waits once more than
+MAX_LAG_BATCHES (about 0.3 s of a flight's ticks) are unreplayed: an error the child meets
+reaches the flight within that bound, however busy the machine.
 
 Processes (log/writer_zygote.py): the children are forked from a zygote, a single-threaded
 interpreter started once per process with the writer's modules imported, since forking the
@@ -82,10 +85,13 @@ from ude_offboard.log.writer_calls import (
 from ude_offboard.log.writer_child import (
     CLASS,
     CLOSE,
+    DONE,
+    DONE_AT,
     EVENT,
     FLUSH,
     FRAME,
     LENGTH,
+    MAX_LAG_BATCHES,
     META,
     PATH,
     PIPE_BYTES,
@@ -195,6 +201,7 @@ class BackgroundLogWriter(ClosingWriter):
         self._data_w = data_w
         self._reply = reply
         self._signals_seen = 0
+        self._batches_sent = 0  # mod 2**32, as the child counts them (DONE_AT)
         reply.setblocking(False)
         self.owner_pid = os.getpid()
         writer_zygote.LIVE.add(self)
@@ -412,9 +419,35 @@ class BackgroundLogWriter(ClosingWriter):
                     f"cannot write log file {self.path}: the writer process has ended ({e})",
                     path=self.path))
             return
+        self._batches_sent = (self._batches_sent + 1) & 0xFFFFFFFF
         if self._signal[0] != self._signals_seen:
             self._signals_seen = self._signal[0]
             self._pump(0.0)
+        if self._lag() > MAX_LAG_BATCHES:
+            self._wait_for_child()
+
+    def _lag(self) -> int:
+        return (self._batches_sent - DONE.unpack_from(self._signal, DONE_AT)[0]) & 0xFFFFFFFF
+
+    def _wait_for_child(self) -> None:
+        """Back-pressure: wait until the child has replayed all but half of MAX_LAG_BATCHES.
+        Without it a child slowed by a busy machine could lag by a whole flight, and an
+        error it meets (a full disk) would reach the flight only at close(), after the
+        flight had reported its result. Gives up with a LogError after FLUSH_TIMEOUT_S
+        without the child's progress."""
+        lag = self._lag()
+        deadline = time.monotonic() + FLUSH_TIMEOUT_S
+        while lag > MAX_LAG_BATCHES // 2 and not self._eof:
+            self._pump(0.0005)  # waits, reads the child's errors and sees it end
+            now_lag = self._lag()
+            if now_lag < lag:
+                lag, deadline = now_lag, time.monotonic() + FLUSH_TIMEOUT_S
+            elif time.monotonic() > deadline:
+                self._errors.append(LogError(
+                    f"log {self.path}: expected the writer process to replay the batches "
+                    f"sent, found it {lag} behind and stalled for {FLUSH_TIMEOUT_S:g} s",
+                    path=self.path))
+                return
 
     def _frame_each(self, batch: list[tuple[Any, ...]]) -> bytes:
         kept = []
