@@ -3,9 +3,11 @@
     python benchmarks/flight_loop.py [--duration 60] [--realtime-duration 20]
 
 1. lockstep: a Case II flight (Lissajous, 1.6 m/s wind, `actuator` output) of --duration
-   mission seconds; prints simulated seconds per wall second (target >= 5), counting the
+   mission seconds; prints simulated seconds per wall second (target >= 12), counting the
    whole flight from the vehicle's boot (set-up and take-off included).
-   The vehicle runs in a thread of this process (lockstep: flight/simulated.py says why).
+   The vehicle runs in a thread of this process (lockstep: flight/simulated.py says why);
+   each flight twice: "pinned", its threads on one CPU and the log writer on the others
+   (flight/cpu_placement.py; what `placement="auto"` does on an idle machine), and "free".
 2. realtime: a hover of --realtime-duration seconds on the wall clock (vehicle in a child
    process, as in `demo --realtime`); prints the receive-to-send latency p50/p99 (target
    p99 <= 2 ms) and the jitter of the setpoint send period (nominal 5 ms).
@@ -27,17 +29,18 @@ from ude_offboard.flight.simulated import fly_simulated
 from ude_offboard.log import read_log
 
 
-def lockstep_row(tmp: Path, duration_s: float, output: str) -> list[str]:
-    log = tmp / f"lockstep_{output}.mcap"
+def lockstep_row(tmp: Path, duration_s: float, output: str, placement: str) -> list[str]:
+    log = tmp / f"lockstep_{output}_{placement}.mcap"
     t0 = time.perf_counter()
     res = fly_simulated({"mission": "lissajous", "duration_s": duration_s, "output": output,
-                         "log_path": str(log)}, "case2_wind", lockstep=True)
+                         "log_path": str(log)}, "case2_wind", lockstep=True,
+                        placement=placement)
     wall = time.perf_counter() - t0
     states = read_log(str(log)).messages("/ude/state")
     sim_s = states[-1].value["t_s"] if states else float("nan")
     mb = log.stat().st_size / 1e6
-    return [f"lockstep {output}", f"{sim_s:.1f}", f"{wall:.1f}", f"{sim_s / wall:.1f}",
-            f"{mb:.1f}", res.reason]
+    return [f"lockstep {output}", placement, f"{sim_s:.1f}", f"{wall:.1f}",
+            f"{sim_s / wall:.1f}", f"{mb:.1f}", res.reason]
 
 
 def realtime_row(tmp: Path, duration_s: float, output: str) -> list[str]:
@@ -69,8 +72,10 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        rows = [lockstep_row(tmp, args.duration, o) for o in ("actuator", "attitude")]
-        print(table(["flight", "sim s", "wall s", "sim s / wall s", "log MB", "ended"], rows))
+        rows = [lockstep_row(tmp, args.duration, o, p)
+                for p in ("pinned", "free") for o in ("actuator", "attitude")]
+        print(table(["flight", "placement", "sim s", "wall s", "sim s / wall s", "log MB",
+                     "ended"], rows))
         print()
         rows = [realtime_row(tmp, args.realtime_duration, o) for o in ("actuator", "attitude")]
         print(table(["flight", "latency p50 ms", "latency p99 ms", "period mean ms",

@@ -6,9 +6,10 @@ from ude_offboard.flight.simulated import fly_simulated
 from ude_offboard.log import read_log
 
 
-def _flight(path, seed: int) -> tuple[list[dict], list[bytes]]:
+def _flight(path, seed: int, placement: str = "free") -> tuple[list[dict], list[bytes]]:
     res = fly_simulated({"mission": "lissajous", "duration_s": 6.0, "output": "attitude",
-                         "log_path": str(path)}, "case2_wind", seed=seed, lockstep=True)
+                         "log_path": str(path)}, "case2_wind", seed=seed, lockstep=True,
+                        placement=placement)
     assert res.completed, res.reason
     contents = read_log(str(path))
     states = [{k: v for k, v in m.value.items() if k != "latency_s"}  # wall-clock timing
@@ -20,7 +21,7 @@ def _flight(path, seed: int) -> tuple[list[dict], list[bytes]]:
 
 def test_same_seed_same_flight_other_seed_other_wind(tmp_path) -> None:
     a_states, a_sp = _flight(tmp_path / "a.mcap", seed=3)
-    b_states, b_sp = _flight(tmp_path / "b.mcap", seed=3)
+    b_states, b_sp = _flight(tmp_path / "b.mcap", seed=3, placement="pinned")  # one CPU
     assert len(a_states) == len(b_states) and a_states == b_states
     assert len(a_sp) > 1000 and a_sp == b_sp  # byte-identical setpoint frames
     c_states, _ = _flight(tmp_path / "c.mcap", seed=4)  # other gusts

@@ -40,6 +40,7 @@ from sim_vehicle.sensors import SensorParams
 from ude_offboard.config import DEFAULT_SCENARIO, read_signing_key, resolve_params, scenario_path
 from ude_offboard.control.params import ControllerParams
 from ude_offboard.errors import UdeOffboardError
+from ude_offboard.flight.cpu_placement import Placement, lockstep_placement
 from ude_offboard.flight.runner import FlightResult, SessionClock, fly
 from ude_offboard.flight.spec import FlightSpec
 from ude_offboard.flight.verdict import GROUND_CONTACT_EVENT
@@ -226,7 +227,8 @@ def fly_simulated(spec_args: dict[str, Any], scenario_: str | Scenario, seed: in
                   params: ControllerParams | None = None,
                   extra_metadata: dict[str, Any] | None = None,
                   stack: str = "mambo", vehicle_params: dict[str, float] | None = None,
-                  vehicle_process: bool | None = None) -> FlightResult:
+                  vehicle_process: bool | None = None,
+                  placement: Placement = "auto") -> FlightResult:
     """Fly against the bundled simulated vehicle on loopback UDP.
 
     `spec_args` are FlightSpec fields other than `connect`; `scenario_` is a bundled
@@ -235,7 +237,10 @@ def fly_simulated(spec_args: dict[str, Any], scenario_: str | Scenario, seed: in
     its parameter overrides (e.g. {"GUID_OPTIONS": 8, "ATC_ANGLE_BOOST": 0}).
     `vehicle_process`: the vehicle in a child process where possible, or in a thread of
     this process (False: a caller that inspects the SimVehicle object); None: a process on
-    the wall clock, a thread in lockstep (the module docstring says why)."""
+    the wall clock, a thread in lockstep (the module docstring says why). `placement`: a
+    lockstep flight with the vehicle in a thread keeps both threads on one CPU and its log
+    writer on the others (flight/cpu_placement.py: "auto" when CPUs are idle, "pinned",
+    "free")."""
     port = _free_udp_port()
     if lockstep:
         spec_args = {"stale_s": LOCKSTEP_STALE_S, **spec_args}
@@ -273,9 +278,10 @@ def fly_simulated(spec_args: dict[str, Any], scenario_: str | Scenario, seed: in
                             "session_clock": str(clock), "stack": stack},
              **(extra_metadata or {})}
     try:
-        return fly(spec, params, status=status, extra_metadata=extra,
-                   on_link_open=start_vehicle, session_clock=clock,
-                   external_events=external_events)
+        with lockstep_placement(placement if lockstep and not in_child else "free"):
+            return fly(spec, params, status=status, extra_metadata=extra,
+                       on_link_open=start_vehicle, session_clock=clock,
+                       external_events=external_events)
     finally:
         for proc in procs:
             proc.stop()

@@ -53,6 +53,16 @@ _lock = threading.Lock()
 _zygote: tuple[subprocess.Popen[bytes], socket.socket, int] | None = None  # (proc, sock, pid)
 LIVE: weakref.WeakSet[Writer] = weakref.WeakSet()  # the open writers, closed at exit
 _hooks_installed = False
+_child_cpus: frozenset[int] | None = None  # where new children run (None: as the zygote)
+
+
+def place_children(cpus: frozenset[int] | None) -> None:
+    """Run the children forked from now on on ``cpus`` (None: on the CPUs of the thread that
+    opens the log).
+    A lockstep flight keeps its own threads on one CPU and its log writer off it
+    (flight/cpu_placement.py)."""
+    global _child_cpus
+    _child_cpus = cpus
 
 
 def _start_zygote() -> tuple[subprocess.Popen[bytes], socket.socket, int]:
@@ -74,7 +84,10 @@ def request_child(args: dict[str, Any], fds: list[int]) -> None:
     """Ask the zygote for a child running ``child_main`` on ``fds``; no answer is awaited
     (the child reports to its writer)."""
     global _zygote, _hooks_installed
-    message = frame(args)
+    # The child's CPUs are always sent: the zygote keeps those of the thread that started it.
+    cpus = _child_cpus if _child_cpus is not None else (
+        frozenset(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None)
+    message = frame({**args, "cpus": cpus})
     with _lock:
         if not _hooks_installed:
             os.register_at_fork(after_in_child=_after_fork_in_child)
@@ -161,11 +174,17 @@ def zygote_main(fd: int) -> None:
             for f in fds:
                 os.close(f)
             continue
+        cpus = args.pop("cpus", None)
         if os.fork() == 0:
             code = 1
             try:
                 sock.close()
                 signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+                if cpus:
+                    try:
+                        os.sched_setaffinity(0, cpus)
+                    except OSError:  # CPUs gone since the request: run where allowed
+                        pass
                 child_main(*fds, args)
                 code = 0
             except BaseException:
