@@ -266,6 +266,8 @@ def test_the_flight_view_draws_only_on_a_terminal(monkeypatch) -> None:
                       t_mission_s=12.0, plan_s=24.0, stage="hover", error_m=0.004)
     event = StatusLine("  12.00 s (vehicle 15.00 s)  [mode] x", event="mode", t_s=15.0,
                        t_mission_s=12.0, plan_s=24.0, stage="hover")
+    landing = StatusLine("  26.50 s (vehicle 29.50 s)  STOPPING", event="", t_s=29.5,
+                         t_mission_s=26.5, plan_s=24.0, stage="STOPPING")
     master, slave = pty.openpty()
     try:
         with os.fdopen(slave, "w", closefd=False) as tty:
@@ -279,11 +281,15 @@ def test_the_flight_view_draws_only_on_a_terminal(monkeypatch) -> None:
                 view(line)
                 view(event)
                 bars._p.refresh()  # type: ignore[union-attr]
+                first = os.read(master, 65536).decode("utf-8", "replace")
+                view(landing)  # the landing after the mission: the bar does not read past it
+                bars._p.refresh()  # type: ignore[union-attr]
             tty.flush()
-        out = os.read(master, 65536).decode("utf-8", "replace")
+        out = first + os.read(master, 65536).decode("utf-8", "replace")
     finally:
         os.close(master)
         os.close(slave)
     assert BAR in out and "12.0/24 s" in out and "|e| 4.0 mm" in out
+    assert "24.0/24 s" in out and "STOPPING" in out and "26.5/24" not in out
     assert "[mode] x" in out  # --verbose: the event above the bar
     assert not Display(quiet=True).live

@@ -193,8 +193,9 @@ class FlightView:
             self.bars.update(self.task, done="set-up", note=note)
             return
         plan = s.plan_s if math.isfinite(s.plan_s) and s.plan_s > 0 else None
-        t = max(0.0, s.t_mission_s)
-        self.bars.update(self.task, completed=min(t, plan) if plan else t, total=plan,
+        # Past the plan the vehicle lands: the bar stays full, the stage (STOPPING) says so.
+        t = min(max(0.0, s.t_mission_s), plan) if plan else max(0.0, s.t_mission_s)
+        self.bars.update(self.task, completed=t, total=plan,
                          done=f"{t:5.1f}/{s.plan_s:.0f} s", note=note)
 
     def finish(self, note: str | None = None) -> None:
