@@ -76,7 +76,7 @@ class TelemetrySample:
 
 
 def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
+    return all(map(math.isfinite, values))
 
 
 class TelemetryAssembler:
@@ -93,6 +93,9 @@ class TelemetryAssembler:
         self.attitude_source = attitude_source
         self.position_max_age_s = float(position_max_age_s)
         self.imu_max_age_s = float(imu_max_age_s)
+        # Each telemetry part's handler by message name: one look-up per message received.
+        self._parts = {"LOCAL_POSITION_NED": self._position, "HIGHRES_IMU": self._imu,
+                       attitude_source: self._attitude}
         self.reset()
 
     def reset(self) -> None:
@@ -108,30 +111,31 @@ class TelemetryAssembler:
         self.rejected = 0  # position/IMU parts with non-finite or far-future fields, dropped
 
     def feed(self, msg: Any) -> TelemetrySample | None:
-        kind = msg.get_type()
-        # A part that cannot be right (non-finite, or stamped far ahead of the attitude
-        # clock) is dropped rather than let it spoil the next tick: the last good part
-        # stays and ages, so a lasting fault still shows as a stale part.
-        if kind == "LOCAL_POSITION_NED":
-            ms = int(msg.time_boot_ms)
-            if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz) or self._ahead(ms):
-                self.rejected += 1
-                return None
-            self._pos = (msg.x, msg.y, msg.z)
-            self._vel = (msg.vx, msg.vy, msg.vz)
-            self._pos_ms = ms
-            return None
-        if kind == "HIGHRES_IMU":
-            if not _finite(msg.xacc, msg.yacc, msg.zacc):
-                self.rejected += 1
-                return None
-            self._accel = (msg.xacc, msg.yacc, msg.zacc)
-            self._imu_us = int(msg.time_usec)
-            self._imu_fresh = True
-            return None
-        if kind != self.attitude_source:
-            return None
-        if kind == "ATTITUDE_QUATERNION":
+        part = self._parts.get(msg.get_type())
+        return None if part is None else part(msg)
+
+    # A part that cannot be right (non-finite, or stamped far ahead of the attitude clock)
+    # is dropped rather than let it spoil the next tick: the last good part stays and ages,
+    # so a lasting fault still shows as a stale part.
+    def _position(self, msg: Any) -> None:
+        ms = int(msg.time_boot_ms)
+        if not _finite(msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz) or self._ahead(ms):
+            self.rejected += 1
+            return
+        self._pos = (msg.x, msg.y, msg.z)
+        self._vel = (msg.vx, msg.vy, msg.vz)
+        self._pos_ms = ms
+
+    def _imu(self, msg: Any) -> None:
+        if not _finite(msg.xacc, msg.yacc, msg.zacc):
+            self.rejected += 1
+            return
+        self._accel = (msg.xacc, msg.yacc, msg.zacc)
+        self._imu_us = int(msg.time_usec)
+        self._imu_fresh = True
+
+    def _attitude(self, msg: Any) -> TelemetrySample:
+        if self.attitude_source == "ATTITUDE_QUATERNION":
             q = (msg.q1, msg.q2, msg.q3, msg.q4)
         else:
             q = from_euler_zyx(msg.roll, msg.pitch, msg.yaw) \
@@ -187,7 +191,7 @@ class TelemetryAssembler:
         meas = Measurement(self._pos, self._vel, q, omega, self._accel)
         if not meas.is_finite():
             flags.add(NONFINITE)
-        elif abs(math.sqrt(sum(c * c for c in q)) - 1.0) > NONUNIT_TOLERANCE:
+        elif abs(qnorm(q) - 1.0) > NONUNIT_TOLERANCE:
             flags.add(NONUNIT)
         sample = TelemetrySample(
             seq=self._seq, t_s=ms * 1e-3, dt_s=dt_s, time_boot_ms=ms,

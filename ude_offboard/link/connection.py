@@ -35,6 +35,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ude_offboard.errors import LinkError
+from ude_offboard.link.datagram import parse_datagram
 
 DIALECT = "ardupilotmega"
 DEFAULT_SOURCE_SYSTEM = 1
@@ -278,18 +279,13 @@ class Link:
             if addr is not None and self.peer is not None and addr != self.peer:
                 self._foreign += 1
                 continue
-            if udp and data:
-                # A datagram holds whole frames: a truncated or junk one must not leave bytes
-                # in the parser that spoil the next, genuine datagram (its first frame is
-                # often the vehicle's HEARTBEAT).
-                mav.buf = bytearray()
-                mav.buf_index = 0
-                mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-                mav.have_prefix_error = False
-            msgs = mav.parse_buffer(data if data else b"")
-            if msgs is None:
-                if not data:
-                    return
+            if not data:
+                return
+            # A datagram holds whole frames: a truncated or junk one must not leave bytes in
+            # the parser that spoil the next, genuine datagram (its first frame is often the
+            # vehicle's HEARTBEAT); parse_datagram parses each on a fresh parser state.
+            msgs = parse_datagram(mav, data) if udp else mav.parse_buffer(data)
+            if not msgs:
                 continue
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
