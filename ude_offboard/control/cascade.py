@@ -24,6 +24,13 @@ Torques are saturated per axis to vehicle.torque_max_nm ("torque_x|y|z" in Comma
 the force by the tilt and thrust limits ("tilt", "thrust"). A command whose omega_m exceeds
 vehicle.rate_max_rad_s, or whose thrust leaves 0..vehicle.thrust_max_n, is invalid.
 
+`state` (for the log) holds the UDE laws' disturbance estimates of eqs (11) and (30), filters
+that no command depends on. They are run when read (decision, control/diagnostics.py): read
+after every step, as the flight log, the replays and a campaign's recorded flights read it,
+they are the filters of every step, bit for bit; a caller that only steps (a campaign's batch,
+benchmarks/step_time.py) runs them in one step of every diagnostics.HISTORY; read at any
+time, they are exact.
+
 A batch of N vehicles (Measurement and Reference components that are arrays of shape (N,),
 docs/design.md §14) goes through the same laws. Its checks are per element: the Command's
 `valid` is a mask, an invalid vehicle's command holds its last valid values, and
@@ -35,17 +42,19 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import deque
 from dataclasses import dataclass
 from enum import StrEnum
+from operator import call
 
 from ude_offboard.control import elementwise as ew
 from ude_offboard.control import quaternion as qm
-from ude_offboard.control.attitude_ude import AttitudeUde
+from ude_offboard.control.attitude_ude import UNSATURATED, AttitudeUde
 from ude_offboard.control.elementwise import ndarray
 from ude_offboard.control.hybrid import HybridAttitude, HybridPosition
 from ude_offboard.control.params import Controller, ControllerParams
 from ude_offboard.control.position_ude import PositionUde
-from ude_offboard.control.quaternion import IDENTITY, Quat
+from ude_offboard.control.quaternion import IDENTITY, Quat, normalize, qnorm
 from ude_offboard.control.reference_model import ReferenceModel
 from ude_offboard.control.thrust_vectoring import attitude_from_force, limit_force
 from ude_offboard.control.types import Command, Measurement, Reference, command
@@ -53,6 +62,7 @@ from ude_offboard.control.vec import ZERO3, Vec3
 
 MAX_DT_S = 0.1  # longer steps are integrated as this long
 _INF = math.inf
+_new = object.__new__
 
 
 class CascadeMode(StrEnum):
@@ -112,20 +122,35 @@ class CascadeState:
         return out
 
 
+_STATE_SETTERS = tuple(CascadeState.__dict__[name].__set__
+                       for name in CascadeState.__slots__)  # type: ignore[attr-defined]
+
+
+def _cascade_state(*values: object) -> CascadeState:
+    """`CascadeState(*values)` (the fields in their order) in two thirds of the time: the
+    frozen dataclass's __init__ goes through object.__setattr__ per field, 3 us of each
+    logged tick; this sets the slots directly, in one pass in C. The same object: equal,
+    hashable, frozen."""
+    state = _new(CascadeState)
+    deque(map(call, _STATE_SETTERS, itertools.repeat(state), values), maxlen=0)
+    return state
+
+
 class Cascade:
     """`update(dt_s, meas, ref) -> Command` at the control rate; `state` after each step."""
 
     # Slots: the 200 Hz step stores several of these, and a slot store is cheaper.
     __slots__ = ("_axis_modes", "_hover", "_last", "_laws", "_mode", "_out", "_q_e",
-                 "_rate_max", "_reason", "_tan_tilt", "_thrust_max", "_thrust_rounded",
-                 "_valid", "attitude_ude", "hybrid_attitude", "hybrid_position", "params",
-                 "position_ude", "reference_model")
+                 "_rate_limits", "_rate_max", "_reason", "_tan_tilt", "_thrust_max",
+                 "_thrust_rounded", "_valid", "attitude_ude", "hybrid_attitude",
+                 "hybrid_position", "params", "position_ude", "reference_model")
 
     def __init__(self, params: ControllerParams) -> None:
         self.params = params
         v = params.vehicle
         self._hover = v.hover_thrust_n
         self._rate_max, self._thrust_max = v.rate_max_rad_s, v.thrust_max_n
+        self._rate_limits = (*(-r for r in v.rate_max_rad_s), *v.rate_max_rad_s)
         self._thrust_rounded = v.thrust_max_n * (1.0 + 1e-9)  # see `update`
         self._tan_tilt = math.tan(math.radians(params.position.tilt_max_deg))
         self.reference_model = ReferenceModel(params.reference_model)
@@ -180,7 +205,10 @@ class Cascade:
         tau = tuple(ew.clip(tau_raw[i], -tau_max[i], tau_max[i]) if ew.is_batch(tau_raw[i])
                     else max(-tau_max[i], min(tau_max[i], tau_raw[i])) for i in range(3))
         sat = tuple(tau[i] != tau_raw[i] for i in range(3))
-        return tau, sat, qm.multiply(qm.conjugate(q_m), q)  # type: ignore[return-value]
+        m0, m1, m2, m3 = q_m
+        q0, q1, q2, q3 = q
+        return (tau, sat,  # type: ignore[return-value]
+                qm.product(m0, -m1, -m2, -m3, q0, q1, q2, q3))  # q_e = q_m* (x) q
 
     def _reset_attitude_law(self) -> None:
         (self.hybrid_attitude or self.attitude_ude).reset()
@@ -201,7 +229,7 @@ class Cascade:
         if ref.__class__ is not Reference and not isinstance(ref, Reference):
             return self._invalid(f"reference is a {type(ref).__name__}, not a Reference")
         q_meas, q_ref = meas.q_wxyz, ref.attitude_wxyz
-        qn = qm.qnorm(q_meas)
+        qn = qnorm(q_meas)
         batch = qn.__class__ is ndarray
         if batch:  # the same checks, per vehicle (module docstring)
             ok = meas.is_finite() & ref.is_finite() & (qn > 1e-6)
@@ -217,7 +245,7 @@ class Cascade:
         dt_clamped = dt > MAX_DT_S
         if dt_clamped:
             dt = MAX_DT_S
-        q = qm.normalize(q_meas, qn)
+        q = normalize(q_meas, qn)
         omega = meas.omega_frd_rad_s
         attitude_only = q_ref is not None
         if attitude_only:
@@ -273,8 +301,8 @@ class Cascade:
             return self._invalid("non-finite command")
         # Physical limits, before anything leaves the core: a command the vehicle cannot
         # follow (or float32 cannot carry) is invalid, never clipped into a plausible one.
-        r0, r1, r2 = self._rate_max
-        if not (-r0 <= w0 <= r0 and -r1 <= w1 <= r1 and -r2 <= w2 <= r2):
+        lo0, lo1, lo2, r0, r1, r2 = self._rate_limits
+        if not (lo0 <= w0 <= r0 and lo1 <= w1 <= r1 and lo2 <= w2 <= r2):
             return self._invalid(f"omega_m {tuple(round(w, 2) for w in omega_m)} rad/s beyond "
                                  f"vehicle.rate_max_rad_s {self._rate_max}")
         t_max = self._thrust_max
@@ -284,8 +312,12 @@ class Cascade:
             thrust = t_max
         if not 0.0 <= thrust <= t_max:
             return self._invalid(f"thrust {thrust:g} N outside 0..{t_max:g} N")
-        cmd = command(thrust, tau, q_m, omega_m, True,
-                      _SATURATED[sat][tilt_lim + 2 * thrust_lim + 4 * dt_clamped])
+        if sat is UNSATURATED and tilt_lim is False and thrust_lim is False \
+                and dt_clamped is False:
+            limits = ()  # the common step, without the table's lookups
+        else:
+            limits = _SATURATED[sat][tilt_lim + 2 * thrust_lim + 4 * dt_clamped]
+        cmd = command(thrust, tau, q_m, omega_m, True, limits)
         self._last = cmd
         self._valid, self._reason = True, ""
         self._out = (f_xi, q_r, thrust, tau, tilt_lim, thrust_lim, sat, dt_clamped)
@@ -328,13 +360,7 @@ class Cascade:
             pos_err, vel_err, d_xi, d_q = pu.pos_err, pu.vel_err, pu.d_xi_hat, au.d_q_hat
             h, jumps, energy = 0.0, 0, 0.0
         f_xi, q_r, thrust, tau, tilt_lim, thrust_lim, sat, dt_clamped = self._out
-        return CascadeState(
-            controller=self.params.controller, mode=self._mode, valid=self._valid,
-            reason=self._reason, axis_modes=self._axis_modes,
-            pos_err_ned_m=pos_err, vel_err_ned_m_s=vel_err,
-            d_xi_hat_ned_n=d_xi, d_q_hat_frd_nm=d_q, f_xi_ned_n=f_xi,
-            q_r_wxyz=q_r, q_m_wxyz=rm.q_m, omega_m_frd_rad_s=rm.omega_m,
-            domega_m_frd_rad_s2=rm.domega_m, q_e_wxyz=self._q_e, thrust_n=thrust,
-            torque_frd_nm=tau, tilt_limited=tilt_lim, thrust_limited=thrust_lim,
-            torque_saturated=sat, dt_clamped=dt_clamped, hybrid_h=h, hybrid_jumps=jumps,
-            hybrid_energy=energy)
+        return _cascade_state(  # CascadeState's fields, in order
+            self.params.controller, self._mode, self._valid, self._reason, self._axis_modes,
+            pos_err, vel_err, d_xi, d_q, f_xi, q_r, rm.q_m, rm.omega_m, rm.domega_m,
+            self._q_e, thrust, tau, tilt_lim, thrust_lim, sat, dt_clamped, h, jumps, energy)

@@ -184,7 +184,9 @@ class HybridAttitude:
         """Torque (FRD, N m) driving q to q_d; omega_d, domega_d in the desired body frame."""
         p = self.params
         jx, jy, jz = self.vehicle.inertia_kg_m2
-        q_e = qm.normalize(qm.multiply(qm.conjugate(q_d), q))
+        d0, d1, d2, d3 = q_d
+        q0, q1, q2, q3 = q
+        q_e = qm.normalize(qm.product(d0, -d1, -d2, -d3, q0, q1, q2, q3))  # q_d* (x) q
         qe0, e1, e2, e3 = q_e
         # w_bar = R(q_e)' w_r: the desired rate in the actual body frame (item 4).
         wb = qm.rotate_inverse(q_e, omega_d)

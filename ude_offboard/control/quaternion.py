@@ -37,16 +37,24 @@ def quat(q: Sequence[float]) -> Quat:
     return (float(a), float(b), float(c), float(d))
 
 
-def multiply(q: Quat, p: Quat) -> Quat:
-    """q (x) p = [q0 p0 - qv.pv, q0 pv + p0 qv + qv x pv] (paper Section II.A)."""
-    q0, q1, q2, q3 = q
-    p0, p1, p2, p3 = p
+def product(q0: float, q1: float, q2: float, q3: float,
+            p0: float, p1: float, p2: float, p3: float) -> Quat:
+    """q (x) p = [q0 p0 - qv.pv, q0 pv + p0 qv + qv x pv] (paper Section II.A), on the
+    components: the 200 Hz step's laws hold them unpacked already (a conjugate is three
+    negations, not a tuple to build and unpack again)."""
     return (
         q0 * p0 - q1 * p1 - q2 * p2 - q3 * p3,
         q0 * p1 + q1 * p0 + q2 * p3 - q3 * p2,
         q0 * p2 - q1 * p3 + q2 * p0 + q3 * p1,
         q0 * p3 + q1 * p2 - q2 * p1 + q3 * p0,
     )
+
+
+def multiply(q: Quat, p: Quat) -> Quat:
+    """q (x) p (`product` on the two tuples)."""
+    q0, q1, q2, q3 = q
+    p0, p1, p2, p3 = p
+    return product(q0, q1, q2, q3, p0, p1, p2, p3)
 
 
 def conjugate(q: Quat) -> Quat:
@@ -149,7 +157,9 @@ def _cos_taylor(t: float) -> float:
 
 def integrate(q: Quat, omega_body: Vec3, dt_s: float) -> Quat:
     """One step of eq (3) with a body rate held constant over dt, renormalized."""
-    return normalize(multiply(q, exp_map(omega_body, dt_s)))
+    q0, q1, q2, q3 = q
+    e0, e1, e2, e3 = exp_map(omega_body, dt_s)
+    return normalize(product(q0, q1, q2, q3, e0, e1, e2, e3))
 
 
 def derivative(q: Quat, omega_body: Vec3) -> Quat:

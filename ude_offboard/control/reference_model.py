@@ -32,7 +32,7 @@ import math
 
 from ude_offboard.control import quaternion as qm
 from ude_offboard.control.params import ReferenceModelParams
-from ude_offboard.control.quaternion import IDENTITY, Quat
+from ude_offboard.control.quaternion import IDENTITY, Quat, integrate, product
 from ude_offboard.control.vec import ZERO3, Vec3
 
 
@@ -72,7 +72,7 @@ class ReferenceModel:
         the `*_attitude_only` gains (the state carries over when the gains change)."""
         a0, a1, a2, b0, b1, b2, h_max = self._gains[attitude_only]  # -A_m1, A_m2
         r0, r1, r2, r3 = q_r
-        q_r_conj = (r0, -r1, -r2, -r3)  # q_r is held over the step
+        c1, c2, c3 = -r1, -r2, -r3  # q_r* = (r0, c1, c2, c3); q_r is held over the step
         if not self.initialized:
             self.initialize(q_meas if q_meas is not None else IDENTITY,
                             omega_meas if omega_meas is not None else ZERO3)
@@ -84,7 +84,8 @@ class ReferenceModel:
             h = dt_s / n
         q_m, w = self.q_m, self.omega_m
         while True:  # (14) at the state, then n sub-steps of it
-            t0, t1, t2, t3 = qm.multiply(q_r_conj, q_m)  # q~
+            m0, m1, m2, m3 = q_m
+            t0, t1, t2, t3 = product(r0, c1, c2, c3, m0, m1, m2, m3)  # q~
             k = 2.0 * t0
             w0, w1, w2 = w
             d0, d1, d2 = a0 * k * t1 - b0 * w0, a1 * k * t2 - b1 * w1, a2 * k * t3 - b2 * w2
@@ -92,7 +93,7 @@ class ReferenceModel:
                 break
             n -= 1
             w = (w0 + h * d0, w1 + h * d1, w2 + h * d2)
-            q_m = qm.integrate(q_m, w, h)
+            q_m = integrate(q_m, w, h)
         dw = (d0, d1, d2)
         self.q_m, self.omega_m, self.domega_m = q_m, w, dw
         return q_m, w, dw
