@@ -342,10 +342,10 @@ class Autopilot:
     def on_actuator_target(self, t_s: float, group: int, controls: tuple) -> SetpointResult:
         if group != 0:
             return self._reject(f"actuator group {group}")
-        c = tuple(float(x) for x in controls[:4])
+        c = tuple(map(float, controls[:4]))
         if not finite(c):
             return self._reject("non-finite actuator control")
-        if any(abs(x) > 1.0 for x in c[:3]) or not 0.0 <= c[3] <= 1.0:
+        if abs(c[0]) > 1.0 or abs(c[1]) > 1.0 or abs(c[2]) > 1.0 or not 0.0 <= c[3] <= 1.0:
             return self._reject("actuator control out of range")
         self.sp_kind = "actuator"
         self.sp_controls = c  # type: ignore[assignment]

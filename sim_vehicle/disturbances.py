@@ -42,11 +42,13 @@ torque (FRD, N m, into d_q), active for start_s <= t < end_s, reaching `value` a
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from ude_offboard.control import elementwise as ew
+from ude_offboard.control.elementwise import Real
 from ude_offboard.control.params import check_nonnegative, check_positive, check_vec3
 from ude_offboard.control.vec import ZERO3, Vec3
 from ude_offboard.errors import ConfigError
@@ -99,14 +101,21 @@ class WindParams:
                               "direction)", self.jet_width_m)
 
 
-def drag_force(w: WindParams, vel_ned_m_s: Vec3, wind_ned_m_s: Vec3) -> Vec3:
-    """Steady drag on the air-relative velocity (the formula Wind.force uses per step).
-    `w` is anything with the two drag coefficients; floats or arrays (a batch of vehicles)."""
-    rx = vel_ned_m_s[0] - wind_ned_m_s[0]
-    ry = vel_ned_m_s[1] - wind_ned_m_s[1]
-    rz = vel_ned_m_s[2] - wind_ned_m_s[2]
-    k = w.drag_linear_n_s_m + w.drag_quadratic_n_s2_m2 * ew.sqrt(rx * rx + ry * ry + rz * rz)
+def drag(c_lin: Real, c_quad: Real, rx: Real, ry: Real, rz: Real,
+         sqrt: Callable[[Real], Real] = math.sqrt) -> Vec3:
+    """d_xi = -c_lin v_rel - c_quad |v_rel| v_rel on the air-relative velocity v_rel =
+    (rx, ry, rz) (module docstring): the one drag formula, on plain floats for the plant's
+    physics sub-steps, or on arrays with `sqrt` = ew.sqrt (a batch of vehicles)."""
+    k = c_lin + c_quad * sqrt(rx * rx + ry * ry + rz * rz)
     return (-k * rx, -k * ry, -k * rz)
+
+
+def drag_force(w: WindParams, vel_ned_m_s: Vec3, wind_ned_m_s: Vec3) -> Vec3:
+    """`drag` at body velocity v in wind w. `w` is anything with the two drag coefficients;
+    floats or arrays (a batch of vehicles)."""
+    return drag(w.drag_linear_n_s_m, w.drag_quadratic_n_s2_m2,
+                vel_ned_m_s[0] - wind_ned_m_s[0], vel_ned_m_s[1] - wind_ned_m_s[1],
+                vel_ned_m_s[2] - wind_ned_m_s[2], ew.sqrt)
 
 
 def gust_coefficients(h: float, time_constant_s: float) -> tuple[float, float]:
@@ -214,10 +223,8 @@ class Wind:
     def force(self, vx: float, vy: float, vz: float) -> Vec3:
         """Drag force (NED, N) at body velocity v in the current wind."""
         w = self.velocity_ned_m_s
-        rx, ry, rz = vx - w[0], vy - w[1], vz - w[2]
-        k = (self.drag_linear_n_s_m
-             + self.drag_quadratic_n_s2_m2 * math.sqrt(rx * rx + ry * ry + rz * rz))
-        return (-k * rx, -k * ry, -k * rz)
+        return drag(self.drag_linear_n_s_m, self.drag_quadratic_n_s2_m2, vx - w[0], vy - w[1],
+                    vz - w[2])
 
 
 @dataclass(frozen=True)

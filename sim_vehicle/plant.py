@@ -34,11 +34,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim_vehicle.disturbances import Injections, MassProperties, Wind, mass_properties
+from sim_vehicle.disturbances import Injections, MassProperties, Wind, drag, mass_properties
 from sim_vehicle.dynamics import RigidBody, RigidBodyParams, RigidBodyState, Touchdown, from_flat
 from sim_vehicle.scenario import Scenario
 from sim_vehicle.sensors import Sensors, SensorSample
-from sim_vehicle.vehicle import NO_SATURATION, Mixer, Motors, Rotors, Saturation
+from sim_vehicle.vehicle import NO_SATURATION, Mixer, Motors, Rotors, Saturation, motor_lag_step
 from ude_offboard.config import bundled_params
 from ude_offboard.control.params import VehicleParams
 from ude_offboard.control.types import Measurement
@@ -205,39 +205,34 @@ class Plant:
         t0 = self._t_ns * 1e-9
         body = self.body
         advance = body.advance
-        motors = self.motors
         wind = self.wind
         jet = wind.jet
         mean_at = wind.mean_at
         c_lin, c_quad = wind.drag_linear_n_s_m, wind.drag_quadratic_n_s2_m2
-        w = wind.velocity_ned_m_s
+        wx, wy, wz = wind.velocity_ned_m_s
         # The gusts the sub-steps see, drawn all at once (they do not depend on the state).
         gusts = wind.advance_gusts(h, n) if wind.gusty else None
         varying = gusts is not None or jet  # else the wind is the same throughout
         if varying:
             m, g = wind.params.mean_ned_m_s, wind.gust
         inj = self.injections
-        a, k = self.mixer.a, self.mixer.k
+        unmix = self.mixer.unmix
         rc = self.mass.com_offset_frd_m
         rcx, rcy = rc[0], rc[1]
         has_inj = bool(inj.items)
         kw = self.scenario.angular_drag_n_m_s
         held = self.held
-        lag = motors.alpha(h)
-        t1, t2, t3, t4 = motors.thrusts_n
-        c1, c2, c3, c4 = cmd
-        sqrt = math.sqrt
-        thrust = 0.0
-        fx = fy = fz = tx = ty = tz = dx = dy = 0.0
+        lag, lag_step = self.motors.alpha(h), motor_lag_step
+        rotors = self.motors.thrusts_n
+        thrust, tau = self.thrust_n, self.torque_frd_nm
+        drag_on = drag
+        fx = fy = fz = dx = dy = 0.0
         ix = iy = iz = 0.0
         for i in range(n):
             t = t0 + i * h
-            # Motor lag (exact first order for the held command), then B [T1..T4].
-            t1 += lag * (c1 - t1)
-            t2 += lag * (c2 - t2)
-            t3 += lag * (c3 - t3)
-            t4 += lag * (c4 - t4)
-            thrust = t1 + t2 + t3 + t4
+            # The motor lags move the rotors towards the held command, then B [T1..T4].
+            rotors = lag_step(rotors, cmd, lag)
+            thrust, tau = unmix(rotors)
             # d_xi: drag on the air-relative velocity; the wind at the body's position.
             s = body.flat
             if varying:
@@ -245,10 +240,8 @@ class Plant:
                     g = gusts[i]
                 if jet:
                     m = mean_at(s[0], s[1], s[2])
-                w = (m[0] + g[0], m[1] + g[1], m[2] + g[2])
-            rx, ry, rz = s[3] - w[0], s[4] - w[1], s[5] - w[2]
-            kd = -(c_lin + c_quad * sqrt(rx * rx + ry * ry + rz * rz))
-            fx, fy, fz = kd * rx, kd * ry, kd * rz
+                wx, wy, wz = m[0] + g[0], m[1] + g[1], m[2] + g[2]
+            fx, fy, fz = drag_on(c_lin, c_quad, s[3] - wx, s[4] - wy, s[5] - wz)
             # The thrust's torque about a payload-shifted CoM: r_c x (0, 0, F).
             dx = rcy * thrust
             dy = -rcx * thrust
@@ -260,23 +253,19 @@ class Plant:
                 ix, iy, iz = ((ix if has_inj else 0.0) - kw * s[10],
                               (iy if has_inj else 0.0) - kw * s[11],
                               (iz if has_inj else 0.0) - kw * s[12])
-            tx = a * (-t1 + t2 + t3 - t4) + dx + ix
-            ty = a * (t1 - t2 + t3 - t4) + dy + iy
-            tz = k * (t1 + t2 - t3 - t4) + iz
             body.t_s = t
             if held:
-                if t + 0.5 * h >= self._release_s:
-                    self._release()
-                    held = False
-                    advance(h, thrust, fx, fy, fz, tx, ty, tz)
-            else:
-                advance(h, thrust, fx, fy, fz, tx, ty, tz)
-        wind.velocity_ned_m_s = w
-        motors.thrusts_n = (t1, t2, t3, t4)
+                if t + 0.5 * h < self._release_s:
+                    continue
+                self._release()
+                held = False
+            advance(h, thrust, fx, fy, fz, tau[0] + dx + ix, tau[1] + dy + iy, tau[2] + iz)
+        wind.velocity_ned_m_s = (wx, wy, wz)
+        self.motors.thrusts_n = rotors
         self.physics_steps += n
         self._t_ns += round(dt_s * 1e9)
         self.thrust_n = thrust
-        self.torque_frd_nm = (tx - dx - ix, ty - dy - iy, tz - iz)
+        self.torque_frd_nm = tau
         self.force_ned_n = (fx, fy, fz)
         self.dist_torque_frd_nm = (dx + ix, dy + iy, iz)
         self._last_inputs = (thrust, fx, fy, fz)

@@ -15,23 +15,97 @@ MAVLink 2 signing (signing.py) every frame must also pass pymavlink's signature 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from operator import itemgetter
 from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 SYSID, COMPID = 1, 1
-_MIN_FRAME = mavlink2.HEADER_LEN_V2 + 2  # header and CRC, no payload
-_SAT = mavlink2.MAVLink_set_attitude_target_message
-_SAT_CRC_EXTRA = bytes((_SAT.crc_extra,))
-# Each constructor argument's (start, length) in the unpacked payload, from pymavlink's own
-# tables (its fields are numbers: no string to terminate); `_sat_args` picks them all out of
-# the unpacked payload in one call (an array as a tuple, made a list as pymavlink's decode
-# makes it: the names in `_SAT_ARRAYS`).
-_SAT_FIELDS = tuple((sum(_SAT.lengths[:o]), _SAT.lengths[o]) for o in _SAT.orders)
-_sat_args = itemgetter(*[i if n == 1 else slice(i, i + n) for i, n in _SAT_FIELDS])
-_SAT_ARRAYS = tuple(name for name, (_, n) in zip(_SAT.fieldnames, _SAT_FIELDS, strict=True)
-                    if n > 1)
+_V2 = mavlink2.PROTOCOL_MARKER_V2
+_HEADER_LEN = mavlink2.HEADER_LEN_V2
+_MIN_FRAME = _HEADER_LEN + 2  # header and CRC, no payload
+# pymavlink's x25crc (CRC-16/MCRF4XX) is fastcrc's `mcrf4xx` when installed (pymavlink
+# requires it): called directly, without the wrapper object x25crc builds per frame.
+_crc16: Callable[[bytes], int] = (getattr(mavlink2, "mcrf4xx", None)
+                                  or (lambda buf: mavlink2.x25crc(buf).crc))
+
+
+class MessageCodec:
+    """pymavlink's `decode` of an unsigned MAVLink 2 frame of one message class whose fields
+    are all numbers (no string to terminate), step by step from pymavlink's own tables: its
+    CRC (x25crc) over the frame after the magic byte and then the class's CRC extra, the
+    class's struct (`unpacker`) and field tables (`orders`, `lengths`), and its message
+    class. Frames are packed by pymavlink alone. The same messages as pymavlink's decode
+    (tests/sim/test_wire.py) at a third of the cost (3.5 instead of 9 us a setpoint), which
+    the lockstep clock's speed needs: every tick decodes one setpoint
+    (benchmarks/sim_lockstep.py)."""
+
+    __slots__ = ("_arrays", "_crc_extra", "_id", "_pick", "_size", "_unpack", "_unpack_from",
+                 "cls")
+
+    def __init__(self, cls: type[mavlink2.MAVLink_message]) -> None:
+        if "s" in cls.unpacker.format:
+            raise ValueError(f"{cls.msgname} has a string field: it needs pymavlink's codec")
+        self.cls = cls
+        self._id = cls.id
+        self._crc_extra = bytes((cls.crc_extra,))
+        self._size = cls.unpacker.size
+        self._unpack = cls.unpacker.unpack
+        self._unpack_from = cls.unpacker.unpack_from
+        # Each constructor argument's (start, length) in the unpacked tuple, as `decode`
+        # finds it (an array as a list).
+        fields = [(sum(cls.lengths[:o]), cls.lengths[o]) for o in cls.orders]
+        items = [i if n == 1 else slice(i, i + n) for i, n in fields]
+        self._pick: Callable[[tuple], tuple] | None = None  # None: the tuple is the arguments
+        if fields != [(k, 1) for k in range(len(fields))]:
+            self._pick = itemgetter(*items) if len(items) > 1 else (
+                lambda t, one=itemgetter(items[0]): (one(t),))
+        self._arrays = tuple(k for k, (_, n) in enumerate(fields) if n > 1)
+
+    def decode(self, data: bytes, header: tuple) -> mavlink2.MAVLink_message | None:
+        """The message of the unsigned frame `data` (`header`: its MAVLink 2 header as
+        pymavlink's `mav20_unpacker` unpacks it), or None when its CRC is wrong."""
+        crc = _crc16(data[1:-2] + self._crc_extra)
+        if crc != data[-2] | data[-1] << 8:
+            return None
+        # The payload zero-padded to the struct's size (MAVLink 2 trims trailing zeros), or
+        # its first `size` bytes (extensions the definition lacks are left out).
+        size = self._size
+        t = (self._unpack_from(data, _HEADER_LEN) if data[1] >= size
+             else self._unpack(data[_HEADER_LEN:-2].ljust(size, b"\0")))
+        cls = self.cls
+        pick = self._pick
+        if pick is None:
+            m = cls(*t)
+        else:
+            args = pick(t)
+            if self._arrays:
+                args = list(args)  # type: ignore[assignment]
+                for k in self._arrays:
+                    args[k] = list(args[k])  # type: ignore[index]
+            m = cls(*args)
+        _, mlen, incompat, compat, seq, sysid, compid, _, _ = header
+        buf = bytearray(data)
+        m._msgbuf = buf
+        m._payload = buf[6:-2]  # from byte 6, as pymavlink's decode keeps it
+        m._crc = crc
+        m._header = mavlink2.MAVLink_header(self._id, incompat, compat, mlen, seq, sysid, compid)
+        return m
+
+
+_CODECS: dict[int, MessageCodec | None] = {}
+
+
+def codec(msg_id: int) -> MessageCodec | None:
+    """The MessageCodec of a known message id whose fields are all numbers, else None."""
+    try:
+        return _CODECS[msg_id]
+    except KeyError:
+        cls = mavlink2.mavlink_map.get(msg_id)
+        c = None if cls is None or "s" in cls.unpacker.format else MessageCodec(cls)
+        _CODECS[msg_id] = c
+        return c
 
 
 class FrameSink(Protocol):
@@ -59,12 +133,9 @@ class DatagramParser:
     signing state attaches to it); `signing`, once set, is told of every datagram.
 
     A datagram that is one unsigned MAVLink 2 frame (how a companion sends each setpoint)
-    skips pymavlink's byte-at-a-time stream state machine and goes straight to its
-    `decode`, which makes the same checks. SET_ATTITUDE_TARGET, the one message of every
-    lockstep tick, takes `_set_attitude_target`: the steps of pymavlink's `decode` for that
-    message alone, with pymavlink's CRC and the message's CRC extra, its unpacker, its field
-    tables and its message class; the same result at a little over half the cost (about 3.5
-    instead of 6 us), which the lockstep clock's speed needs (benchmarks/sim_lockstep.py)."""
+    skips pymavlink's byte-at-a-time stream state machine: a message of numbers (every
+    setpoint, SET_ATTITUDE_TARGET or SET_ACTUATOR_CONTROL_TARGET) goes to its MessageCodec,
+    any other to pymavlink's `decode`; both make the same checks."""
 
     def __init__(self) -> None:
         self.rx = self._rx = mavlink2.MAVLink(None)
@@ -85,8 +156,8 @@ class DatagramParser:
 
     def _parse_signed(self, data: bytes) -> list[mavlink2.MAVLink_message] | None:
         """`_parse` with every frame through pymavlink's decode, the one place that checks a
-        signature (the SET_ATTITUDE_TARGET shortcut does not)."""
-        if (len(data) >= _MIN_FRAME and data[0] == mavlink2.PROTOCOL_MARKER_V2
+        signature (a MessageCodec does not)."""
+        if (len(data) >= _MIN_FRAME and data[0] == _V2
                 and data[2] in (0, mavlink2.MAVLINK_IFLAG_SIGNED)
                 and len(data) == _MIN_FRAME + data[1]
                 + (mavlink2.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] else 0)):
@@ -103,13 +174,18 @@ class DatagramParser:
 
     def _parse(self, data: bytes) -> list[mavlink2.MAVLink_message] | None:
         rx = self._rx
-        if (len(data) >= _MIN_FRAME and data[0] == mavlink2.PROTOCOL_MARKER_V2
-                and data[2] == 0 and len(data) == _MIN_FRAME + data[1]):
+        if (len(data) >= _MIN_FRAME and data[0] == _V2 and data[2] == 0
+                and len(data) == _MIN_FRAME + data[1]):
             # magic, len, incompat, compat, seq, sysid, compid, id bits 0-15, id bits 16-23
-            header = rx.mav20_unpacker.unpack(data[:mavlink2.HEADER_LEN_V2])
-            if header[7] | header[8] << 16 == _SAT.id:
-                return self._set_attitude_target(data, header)
-            return self._decode_one(data)
+            header = rx.mav20_unpacker.unpack(data[:_HEADER_LEN])
+            c = codec(header[7] | header[8] << 16)
+            if c is None:
+                return self._decode_one(data)
+            try:
+                m = c.decode(data, header)
+            except Exception:  # a constructor that refuses the values, as in pymavlink's decode
+                return None
+            return None if m is None else [m]
         return self._parse_stream(data)
 
     def _parse_stream(self, data: bytes) -> list[mavlink2.MAVLink_message] | None:
@@ -127,24 +203,6 @@ class DatagramParser:
         if not msgs or leftover or any(isinstance(m, mavlink2.MAVLink_unknown) for m in msgs):
             return None
         return msgs
-
-    @staticmethod
-    def _set_attitude_target(data: bytes, header: tuple) -> list[mavlink2.MAVLink_message] | None:
-        crc = mavlink2.x25crc(data[1:-2] + _SAT_CRC_EXTRA)  # the frame, then the CRC extra
-        if crc.crc != int.from_bytes(data[-2:], "little"):
-            return None
-        size = _SAT.unpacker.size
-        t = _SAT.unpacker.unpack(data[mavlink2.HEADER_LEN_V2:-2].ljust(size, b"\0")[:size])
-        m = _SAT(*_sat_args(t))
-        for name in _SAT_ARRAYS:
-            setattr(m, name, list(getattr(m, name)))
-        _, mlen, incompat, compat, seq, sysid, compid, _, _ = header
-        buf = bytearray(data)
-        m._msgbuf = buf
-        m._payload = buf[6:-2]  # as pymavlink's decode keeps it
-        m._crc = crc.crc
-        m._header = mavlink2.MAVLink_header(_SAT.id, incompat, compat, mlen, seq, sysid, compid)
-        return [m]
 
 
 def for_us(m: mavlink2.MAVLink_message, counters: dict[str, int], component: bool = True

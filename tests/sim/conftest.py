@@ -141,7 +141,9 @@ class Companion:
     def command_and_ack(self, cmd: int, *params: float, stream: bool = True,
                         thrust: float = HOVER_NORM, timeout_ticks: int = 400, **kw):
         """Send a command on the next tick (before that tick's setpoint) and keep streaming
-        until its COMMAND_ACK arrives; returns the ack."""
+        until its COMMAND_ACK arrives; returns the ack. A tick that arrived with the ack is
+        answered too (a fast vehicle's next telemetry may come in the ack's poll; left
+        unanswered, a lockstep vehicle would wait out its timeout)."""
         tick = self.next_tick()
         assert tick is not None
         self.command(cmd, *params, **kw)
@@ -149,11 +151,11 @@ class Companion:
             self.setpoint(thrust=thrust)
         for _ in range(timeout_ticks):
             msgs = self.poll(0.2)
+            if stream and any(m.get_type() == "ATTITUDE_QUATERNION" for m in msgs):
+                self.setpoint(thrust=thrust)
             for m in msgs:
                 if m.get_type() == "COMMAND_ACK" and m.command == cmd:
                     return m
-            if stream and any(m.get_type() == "ATTITUDE_QUATERNION" for m in msgs):
-                self.setpoint(thrust=thrust)
         return None
 
 

@@ -134,30 +134,41 @@ def test_estimator_is_checked_in_the_scenario():
 
 
 def test_telemetry_sends_the_estimate_and_the_snapshot_keeps_the_truth(lockstep_pair):
-    # The vehicle waits up to 5 s for each answer: each tick's samples stay put under load.
+    # Armed in the air the vehicle holds its position by itself (AUTO.LOITER): no setpoint is
+    # due, so it does not wait for ours. The truth and the estimate's error are noted at the
+    # end of every tick (the sample the next tick's telemetry sends, stamped with its time)
+    # and matched to the telemetry by that stamp.
+    at_end: dict[int, tuple] = {}
+    vehicle: list = []
+
+    def note(snapshot) -> None:
+        if vehicle:
+            at_end[round(snapshot.t_s * 1000)] = (
+                snapshot, vehicle[0].plant.sensor_model.estimate.last)
+
     sim, c = lockstep_pair(scenario=px4_sih_in_air(), vehicle=PX4_SIH, stack="px4",
-                           telemetry="sim", params={"SIM_TLM_MAX_HZ": 0.0},
-                           lockstep_timeout_s=5.0)
+                           telemetry="sim", params={"SIM_TLM_MAX_HZ": 0.0}, on_tick=note)
+    vehicle.append(sim)
     hover = PX4_SIH.hover_thrust_n / PX4_SIH.thrust_max_n
-    diffs = []
     for _ in range(20):
-        tick = c.next_tick()
-        lp = c.last["LOCAL_POSITION_NED"]  # sent just before, in the same tick
-        assert tick is not None and lp.time_boot_ms == tick.time_boot_ms
-        truth = sim.snapshot()  # the vehicle waits for our setpoint: same instant
-        assert round(truth.t_s * 1000) == tick.time_boot_ms
-        err = sim.plant.sensor_model.estimate.last
-        diffs.append(np.subtract((lp.x, lp.y, lp.z), truth.pos_ned_m) - np.array(err[0]))
+        assert c.next_tick() is not None
         c.setpoint(thrust=hover)
+    diffs = []
+    for lp in (m for m in c.messages if m.get_type() == "LOCAL_POSITION_NED"):
+        if lp.time_boot_ms in at_end:
+            truth, err = at_end[lp.time_boot_ms]
+            diffs.append(np.subtract((lp.x, lp.y, lp.z), truth.pos_ned_m) - np.array(err[0]))
+    assert len(diffs) >= 20
     assert np.abs(diffs).max() < 1e-5  # float32 on the wire
     assert np.abs(np.array(err[0])).max() > 0.01  # and the error is there
     # The truth for logs: HIL_STATE_QUATERNION (off unless asked, as PX4 SITL's stream).
-    tick = c.next_tick()
-    truth = sim.snapshot()
     c.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_HIL_STATE_QUATERNION)
     hil = c.wait_type("HIL_STATE_QUATERNION", stream=None)
-    assert hil is not None and hil.time_usec == tick.time_boot_ms * 1000
+    assert hil is not None and hil.time_usec % 1000 == 0
+    truth, _ = at_end[hil.time_usec // 1000]
     assert hil.attitude_quaternion == pytest.approx(truth.q_wxyz, abs=1e-6)
     assert hil.alt == round((488.0 - truth.pos_ned_m[2]) * 1000)
+    tick = next(m for m in c.messages if m.get_type() == "ATTITUDE_QUATERNION"
+                and m.time_boot_ms * 1000 == hil.time_usec)
     estimate = (tick.q1, tick.q2, tick.q3, tick.q4)
     assert qm.angle_between(estimate, truth.q_wxyz) > 1e-5
