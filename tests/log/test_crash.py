@@ -2,9 +2,9 @@
 
 FlightLogWriter's file is cut where the kill found it; the reader recovers its complete chunks.
 BackgroundLogWriter's child outlives the killed process: it reads what was sent and finishes
-the file, summary included, so only the calls not yet sent are lost (at most a tick with the
-runner's state records, 64 frames without them), also when a process forked from the killed
-one still holds copies of its descriptors.
+the file, summary included, so only the calls not yet sent are lost (at most STATE_BATCH ticks
+with the runner's state records, 64 frames without them), also when a process forked from the
+killed one still holds copies of its descriptors.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from ude_offboard.log import read_log
+from ude_offboard.log.writer_process import STATE_BATCH
 
 # The child logs a 200 Hz loop with the default flush policy and reports on stdout each tick it
 # has finished writing. "full": 3 rx frames, state, 1 tx frame, 2 poses per tick (the runner);
@@ -129,11 +130,13 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path, mode: str, write
         # the child had finished tick last_k at last_t; at most ~1 s before it may be lost
         assert last_t - newest <= 1_000_000_000, (last_k, ks[-1])
     else:
-        # a finished file, with every tick sent: with states, each tick's frames and state go
-        # at its state record (its poses with the next); frames alone go 64 at a time
+        # a finished file, with every batch sent: with states, a tick's frames and state go
+        # with its state record, every STATE_BATCH-th one or one STATE_BATCH_S after the last
+        # send (its poses with the next); frames alone go 64 at a time
         assert not c.truncated and c.expected_messages == c.recovered_messages
-        assert ks[-1] >= (last_k if mode == "full" else last_k - 16), (last_k, ks[-1])
-        assert newest >= last_t - (0 if mode == "full" else 100_000_000)
+        lost = STATE_BATCH - 1 if mode == "full" else 16
+        assert ks[-1] >= last_k - lost, (last_k, ks[-1])
+        assert newest >= last_t - 100_000_000
     if mode == "full":
         assert [m.value["k"] for m in c.state()] == list(range(len(c.state())))
         assert len(c.state()) >= len(ks) - 1

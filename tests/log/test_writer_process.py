@@ -148,6 +148,42 @@ def test_a_lockstep_flight_s_calls_write_the_same_bytes(tmp_path: Path, monkeypa
     assert again.read_bytes() == flown.read_bytes()
 
 
+def test_a_flight_logs_each_received_message_as_the_link_decoded_it(tmp_path: Path,
+                                                                    monkeypatch) -> None:
+    """The runner writes received frames without their messages (the child decodes them, off
+    the control thread): the decoded rx topics hold what the link's messages would give, with
+    their times."""
+    from ude_offboard.flight import runner
+    from ude_offboard.flight.simulated import fly_simulated
+    from ude_offboard.log import schemas
+    from ude_offboard.log.writer import _vehicle_time_ns
+
+    seen: list[tuple[bytes, str, bytes, int]] = []  # frame, name, JSON, publish time
+    on_frame = runner.Runner._on_frame
+
+    def spy(self: Any, direction: str, t_ns: int, raw: bytes, msg: Any) -> None:
+        if direction == "rx" and msg is not None:
+            vehicle_ns = _vehicle_time_ns(msg)
+            seen.append((raw, msg.get_type(),
+                         schemas.encode_json(schemas.mavlink_to_json_obj(msg)),
+                         t_ns if vehicle_ns is None else vehicle_ns))
+        on_frame(self, direction, t_ns, raw, msg)
+
+    monkeypatch.setattr(runner.Runner, "_on_frame", spy)
+    path = tmp_path / "rx.mcap"
+    res = fly_simulated({"mission": "hover", "duration_s": 2.0, "output": "actuator",
+                         "log_path": str(path)}, "hover", lockstep=True)
+    assert res.passed, res.reason
+    c = read_log(path)
+    raw = [m.data for m in c.frames("rx")]
+    logged = seen[:len(raw)]  # those after the flight's end are not logged
+    assert len(raw) > 1000 and raw == [r for r, _, _, _ in logged]
+    for name in {n for _, n, _, _ in logged}:
+        msgs = c.decoded("rx", name)
+        assert [(m.data, m.publish_time_ns) for m in msgs] == [
+            (payload, pub) for _, n, payload, pub in logged if n == name], name
+
+
 @pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="procfs")
 def test_a_flight_logs_in_the_background_and_leaves_no_process(tmp_path: Path) -> None:
     from ude_offboard.flight.simulated import fly_simulated
@@ -243,7 +279,8 @@ def test_a_value_that_cannot_reach_the_child_costs_only_its_record(tmp_path: Pat
     log = BackgroundLogWriter(path)
     log.write_pose(T0_NS, "actual", (lambda: 0.0, 0.0, -1.0), (1.0, 0.0, 0.0, 0.0))  # type: ignore[arg-type]
     with pytest.raises(LogError, match="the writer process can receive"):
-        log.write_state(T0_NS, {"k": 0})  # the batch goes, without the pose
+        log.write_state(T0_NS, {"k": 0})
+        log.flush()  # the batch goes, without the pose
     log.close()
     c = read_log(path)
     assert [m.value["k"] for m in c.state()] == [0] and c.messages("/pose/actual") == []
@@ -274,15 +311,17 @@ def test_the_caller_waits_for_a_child_that_lags(tmp_path: Path) -> None:
     import threading
 
     path = tmp_path / "lag.mcap"
-    log = BackgroundLogWriter(path)
+    log = BackgroundLogWriter(path, clock_ns=lambda: 0)  # batches by count alone
     log.write_state(T0_NS, {"k": 0})
     pid = log.pid  # read before the calls wait (it takes the writer's lock)
     assert pid is not None
     os.kill(pid, signal.SIGSTOP)  # a child that gets no CPU
     written: list[int] = []
+    per_batch = wp.STATE_BATCH  # the state records a batch holds
+    n = 3 * per_batch * wp.MAX_LAG_BATCHES
 
     def flight() -> None:
-        for k in range(1, 3 * wp.MAX_LAG_BATCHES):
+        for k in range(1, n):
             log.write_state(T0_NS + k, {"k": k})
             written.append(k)
 
@@ -293,8 +332,8 @@ def test_the_caller_waits_for_a_child_that_lags(tmp_path: Path) -> None:
     os.kill(pid, signal.SIGCONT)
     calls.join(10.0)
     log.close()
-    assert wp.MAX_LAG_BATCHES - 2 <= held <= wp.MAX_LAG_BATCHES + 1
-    assert [m.value["k"] for m in read_log(path).state()] == list(range(3 * wp.MAX_LAG_BATCHES))
+    assert per_batch * wp.MAX_LAG_BATCHES - 2 <= held <= per_batch * (wp.MAX_LAG_BATCHES + 1)
+    assert [m.value["k"] for m in read_log(path).state()] == list(range(n))
 
 
 def test_a_stalled_child_is_a_log_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -306,7 +345,7 @@ def test_a_stalled_child_is_a_log_error(tmp_path: Path, monkeypatch: pytest.Monk
     os.kill(pid, signal.SIGSTOP)
     try:
         with pytest.raises(LogError, match="stalled"):
-            for k in range(1, 2 * wp.MAX_LAG_BATCHES):
+            for k in range(1, 2 * wp.STATE_BATCH * wp.MAX_LAG_BATCHES):
                 log.write_state(T0_NS + k, {"k": k})
     finally:
         os.kill(pid, signal.SIGCONT)

@@ -62,6 +62,7 @@ from ude_offboard.log import FlightLogWriter
 SILENT_LINK_S = 10.0  # the link went silent for this long (wall clock): give up
 MAX_CLOCK_LEAP_S = 5.0  # a vehicle timestamp further ahead than this is not believed
 STOP_HANDSHAKE_S = 2.0  # after Ctrl-C: how long to finish the stop handshake
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 class SessionClock(StrEnum):
@@ -99,6 +100,8 @@ class Runner:
                  external_events: Callable[[], list[tuple[float, str, str]]] | None = None
                  ) -> None:
         self.session_clock = SessionClock(session_clock)
+        # Asked at every frame (the log's clock): a bool, not an enum comparison.
+        self._on_vehicle_clock = self.session_clock == SessionClock.VEHICLE
         # Events seen outside the link, polled every loop (the simulated vehicle's touchdowns).
         self.external_events = external_events
         self._vehicle_t_s = 0.0
@@ -134,7 +137,7 @@ class Runner:
         """The log's clock: wall time against real vehicles; in lockstep simulation the
         vehicle's time (from the wall time at the start), so a log's time span is the
         simulated flight's, however fast it ran."""
-        if self.session_clock == SessionClock.VEHICLE:
+        if self._on_vehicle_clock:
             return self._log_base_ns + round(self._vehicle_t_s * 1e9)
         return time.time_ns()
 
@@ -151,11 +154,15 @@ class Runner:
             self.log.write_frame(direction, t_ns, raw, msg)
 
     def _log_received(self, upto: Any = None) -> None:
-        """Log the received frames up to the one of `upto` (all of them with None)."""
+        """Log the received frames up to the one of `upto` (all of them with None).
+
+        Without their messages: a received message is its frame decoded, and the background
+        writer's child decodes the frame again, off this thread (reading and sending the
+        messages' fields cost this thread ~8 us a tick, docs/design.md §6)."""
         frames, log = self._rx_frames, self.log
         while frames and log is not None:
             t_ns, raw, msg = frames.popleft()
-            log.write_frame("rx", t_ns, raw, msg)
+            log.write_frame("rx", t_ns, raw)
             if msg is upto:
                 return
 
@@ -288,7 +295,7 @@ class Runner:
         return self.finish()
 
     def _now(self, wall: float) -> float:
-        return self._vehicle_t_s if self.session_clock == SessionClock.VEHICLE else wall
+        return self._vehicle_t_s if self._on_vehicle_clock else wall
 
     def _advance_vehicle_clock(self, msg: Any) -> None:
         t_ms = getattr(msg, "time_boot_ms", None)
@@ -365,6 +372,8 @@ class Runner:
                   t_m: float, sent: bool, latency: float) -> None:
         st = self.cascade.state
         pos_ref = ref.pos_ned_m if ref is not None else meas.pos_ned_m
+        # The step's own vectors, not copies: the record is encoded at the call, and a tuple
+        # is the JSON array a list would be.
         rec = {
             "t_s": sample.t_s,
             "t_mission_s": t_m,
@@ -374,19 +383,19 @@ class Runner:
             "valid": cmd.valid,
             "sent": sent,
             "latency_s": latency,
-            "pos_ned_m": list(meas.pos_ned_m),
-            "vel_ned_m_s": list(meas.vel_ned_m_s),
-            "q_wxyz": list(meas.q_wxyz),
-            "omega_frd_rad_s": list(meas.omega_frd_rad_s),
-            "accel_frd_m_s2": list(meas.accel_frd_m_s2),
-            "pos_ref_ned_m": list(pos_ref),
-            "vel_ref_ned_m_s": list(ref.vel_ned_m_s) if ref is not None else [0.0, 0.0, 0.0],
+            "pos_ned_m": meas.pos_ned_m,
+            "vel_ned_m_s": meas.vel_ned_m_s,
+            "q_wxyz": meas.q_wxyz,
+            "omega_frd_rad_s": meas.omega_frd_rad_s,
+            "accel_frd_m_s2": meas.accel_frd_m_s2,
+            "pos_ref_ned_m": pos_ref,
+            "vel_ref_ned_m_s": ref.vel_ned_m_s if ref is not None else _ZERO3,
             "yaw_ref_rad": ref.yaw_rad if ref is not None else 0.0,
-            "q_r_wxyz": list(st.q_r_wxyz),
-            "q_m_wxyz": list(cmd.q_m_wxyz),
-            "omega_m_frd_rad_s": list(cmd.omega_m_frd_rad_s),
+            "q_r_wxyz": st.q_r_wxyz,
+            "q_m_wxyz": cmd.q_m_wxyz,
+            "omega_m_frd_rad_s": cmd.omega_m_frd_rad_s,
             "thrust_n": cmd.thrust_n,
-            "torque_frd_nm": list(cmd.torque_frd_nm),
+            "torque_frd_nm": cmd.torque_frd_nm,
             "controller": st.as_dict(),
             "landed_state": self.session.vehicle_landed_state,  # MAV_LANDED_STATE, 0: unknown
         }

@@ -103,7 +103,10 @@ class VerdictTracker:
         if ctrl.get("mode") == "position":
             modes = ctrl.get("axis_modes") or ("pos", "pos", "pos")
             pos, ref = rec["pos_ned_m"], rec["pos_ref_ned_m"]
-            sq = sum((ref[i] - pos[i]) ** 2 for i in range(3) if modes[i] == "pos")
+            sq = 0.0  # over the axes under position control (a loop: no generator per record)
+            for i in 0, 1, 2:
+                if modes[i] == "pos":
+                    sq += (ref[i] - pos[i]) ** 2
             err = math.sqrt(sq) if math.isfinite(sq) else math.inf
             if err > self._max_err:
                 self._max_err, self._max_err_t = err, t

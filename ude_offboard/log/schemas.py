@@ -157,13 +157,32 @@ def _nonfinite_name(x: float) -> str:
     return "Infinity" if x > 0 else "-Infinity"
 
 
+# Types that hold no float: the walks below ask the exact type first, since most values are
+# these, floats or sequences of numbers, and an isinstance() of an ABC (Mapping) costs several
+# times a type's lookup.
+_NO_FLOAT = frozenset((str, int, bool, type(None)))
+
+
 def _has_nonfinite(value: Any) -> bool:
+    cls = type(value)
+    if cls is float:
+        return not math.isfinite(value)
+    if cls in _NO_FLOAT:
+        return False
     if isinstance(value, float):
         return not math.isfinite(value)
     if isinstance(value, list | tuple):
-        return any(_has_nonfinite(v) for v in value)
+        for v in value:
+            if type(v) is float:
+                if not math.isfinite(v):
+                    return True
+            elif _has_nonfinite(v):
+                return True
+        return False
     if isinstance(value, Mapping):
-        return any(_has_nonfinite(v) for v in value.values())
+        for v in value.values():
+            if _has_nonfinite(v):
+                return True
     return False
 
 
@@ -179,13 +198,22 @@ def _marked(value: Any) -> Any:
 
 
 def _sanitize(obj: Mapping[str, Any], prefix: str, found: dict[str, Any]) -> dict[str, Any]:
+    """``obj`` without its members that hold a non-finite float, which go to ``found``
+    (marked, by their dotted path)."""
     clean: dict[str, Any] = {}
     for key, value in obj.items():
-        path = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            clean[key] = _sanitize(value, path + ".", found)
+        cls = type(value)
+        if cls is float:
+            if math.isfinite(value):
+                clean[key] = value
+            else:
+                found[f"{prefix}{key}"] = _nonfinite_name(value)
+        elif cls in _NO_FLOAT or isinstance(value, str):  # enum members too
+            clean[key] = value
+        elif cls is not tuple and cls is not list and (cls is dict or isinstance(value, Mapping)):
+            clean[key] = _sanitize(value, f"{prefix}{key}.", found)
         elif _has_nonfinite(value):
-            found[path] = _marked(value)
+            found[f"{prefix}{key}"] = _marked(value)
         else:
             clean[key] = value
     return clean
@@ -197,27 +225,35 @@ _DUMPS = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 # writes the same compact JSON (shortest round-trip floats, insertion order) ~10x faster.
 # It writes a non-finite float as null rather than failing, so a record whose text has a
 # null is checked for one; what orjson refuses (ints beyond 64 bits, unusual types) goes
-# through the standard encoder, which is the reference.
+# through the standard encoder, which is the reference. Keys other than str take a second
+# try, with the option orjson needs for them: it costs every record ~15 % of its encoding.
 _ORJSON_OPTS = orjson.OPT_NON_STR_KEYS
 
 
 def _dumps(obj: Mapping[str, Any]) -> bytes:
     try:
-        return orjson.dumps(obj, option=_ORJSON_OPTS)
+        return orjson.dumps(obj)
     except TypeError:  # orjson.JSONEncodeError
+        pass
+    try:
+        return orjson.dumps(obj, option=_ORJSON_OPTS)
+    except TypeError:
         return _DUMPS(obj).encode()
 
 
 def encode_json(obj: Mapping[str, Any]) -> bytes:
     """Compact standard JSON of ``obj``; non-finite floats are moved to the "nonfinite" map."""
+    data: bytes | None = None
     try:
         data = _dumps(obj)
-        if b"null" not in data or not _has_nonfinite(obj):
+        if b"null" not in data:
             return data
     except ValueError:  # the standard encoder (orjson refused a value) met a non-finite float
         pass
     found: dict[str, Any] = {}
     clean = _sanitize(obj, "", found)
+    if data is not None and not found:
+        return data  # its nulls are Nones
     clean[NONFINITE_KEY] = found
     return _dumps(clean)
 

@@ -54,7 +54,7 @@ Two modes, one file. This class writes in the calling thread: the library's writ
 and ULog importers', the tests'. The flight runner uses ``BackgroundLogWriter``
 (log/writer_process.py, docs/design.md §6), which does in the caller only what must be done
 at the call (the argument checks, the records that copy caller-owned objects, a clock reading)
-and sends each tick's calls in one batch to a child process running this class on the file:
+and sends the calls, a few ticks' in a batch, to a child process running this class on the file:
 in a lockstep flight the log cost the control thread ~45 % of its CPU, and the vehicle and
 the companion take turns, so the second core is the one real parallelism there is. For that
 the work is split at the encoded records: ``check_options`` and the functions of

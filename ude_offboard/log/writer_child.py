@@ -1,5 +1,6 @@
-"""The writer process of BackgroundLogWriter: the batches' format, and the child that replays
-them on a FlightLogWriter (docs/design.md §6; log/writer_process.py says why and how).
+"""The writer process of BackgroundLogWriter: the batches' format and channel (the pipe, the
+shared page), and the child that replays them on a FlightLogWriter (docs/design.md §6;
+log/writer_process.py says why and how).
 
 A batch is a pickled list of records, framed by its length; a record is a tuple, its kind
 first and, for the calls that read the clock, the caller's ``clock_ns`` reading second. The
@@ -23,6 +24,11 @@ from typing import Any, BinaryIO
 from ude_offboard.errors import LogError
 from ude_offboard.log.writer import FlightLogWriter
 
+try:
+    import fcntl
+except ImportError:  # not on Windows, where there is no background writer anyway
+    fcntl = None  # type: ignore[assignment]
+
 # Record kinds of a batch (tuples, kind first; `clock` is the parent's clock_ns reading).
 FRAME = 0  # (kind, clock, direction, log_time, bytes, publish_time, message snapshot)
 STATE = 1  # (kind, clock, log_time, payload, publish_time, schema of the first or None)
@@ -40,7 +46,8 @@ PIPE_BYTES = 1 << 20  # the batch pipe's buffer (Linux): ~400 ticks before the p
 # DONE_AT holds the batches replayed (mod 2**32), which bounds how far the child may lag.
 DONE = struct.Struct("<I")
 DONE_AT = 8
-MAX_LAG_BATCHES = 64  # batches sent and not replayed before the parent waits (~0.3 s of ticks)
+MAX_LAG_BATCHES = 16  # batches sent and not replayed before the parent waits (~0.3 s of ticks,
+# 4 a batch: writer_process.STATE_BATCH)
 POLL_S = 0.004  # the child's look at the pipe while batches come
 IDLE_S = 0.2  # ... and how long without one before it waits for the next instead
 _MAX_REPORTS = 8  # errors the child reports at once; later ones are counted
@@ -50,6 +57,30 @@ def frame(obj: Any) -> bytes:
     """``obj`` pickled and framed by its length."""
     payload = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
     return LENGTH.pack(len(payload)) + payload
+
+
+def shared_page() -> int:
+    """A file descriptor of one page of memory to share with the child."""
+    if hasattr(os, "memfd_create"):
+        fd = os.memfd_create("ude-log-writer", os.MFD_CLOEXEC)
+    else:
+        import tempfile
+
+        with tempfile.TemporaryFile() as f:
+            fd = os.dup(f.fileno())
+    os.ftruncate(fd, mmap.PAGESIZE)
+    return fd
+
+
+def grow_pipe(fd: int) -> None:
+    """The batch pipe's buffer to PIPE_BYTES where the system allows it."""
+    setpipe = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux
+    if setpipe is None:
+        return
+    try:
+        fcntl.fcntl(fd, setpipe, PIPE_BYTES)
+    except OSError:  # above /proc/sys/fs/pipe-max-size: the default buffer does
+        pass
 
 
 class _RawOnly:

@@ -14,13 +14,15 @@ API; the calling process does only what must be done at the call:
   copy them, and no foreign type such as an enum member has to cross); a frame's bytes and,
   when the caller gives its decoded message, the message's field values and header (not the
   object: values as the caller set them, e.g. a sent setpoint's floats before they were packed
-  to float32); a pose's numbers;
+  to float32; the runner gives none with a received frame, which the child decodes); a
+  pose's numbers;
 - one reading of ``clock_ns`` per call, sent with it.
 
-The calls are queued and sent to the child as one pickled batch, one pipe write, at the
-end-of-tick write the runner makes once a step (``write_state``), and at every event, path,
-JSON metadata, ``flush`` and ``close``; frames and poses alone are sent after 64 calls or
-1.5 x ``flush_interval_s`` (log or wall time), the bound FlightLogWriter keeps for frames.
+The calls are queued and sent to the child as one pickled batch, one pipe write, at every
+STATE_BATCH-th state record (the end-of-tick write the runner makes once a step) or one
+STATE_BATCH_S after the last send, and at every event, path, JSON metadata, ``flush`` and
+``close``; frames and poses alone are sent after 64 calls or 1.5 x ``flush_interval_s`` (log
+or wall time), the bound FlightLogWriter keeps for frames.
 The child (log/writer_child.py) is a FlightLogWriter on the same file, fed the same calls in
 the same order with the parent's clock readings: it decodes frames written without a
 message, builds the Foxglove poses and transforms, adds every message and closes chunks on
@@ -29,7 +31,7 @@ calls (tests/log/test_writer_process.py) wherever the clock reads the same withi
 
 Crash safety: the parent's death closes the pipe; the child reads what was sent, then
 finishes the file as ``close()`` does (summary and index included). A SIGKILLed parent loses
-only its unsent calls (the last tick's poses and frames since its state record); a SIGKILL of
+only its unsent calls (at most STATE_BATCH ticks, their frames and poses); a SIGKILL of
 the whole process group (the child too) loses what FlightLogWriter would, the chunk in
 progress (<= 0.5 s). The child ignores SIGINT and SIGTERM (Ctrl-C at a terminal reaches the
 whole group, and the runner then finishes its stop handshake and closes the log) and ends
@@ -37,11 +39,11 @@ when the pipe closes.
 
 Errors: the child reports its first errors (an I/O error such as a full disk, a value it
 cannot encode) at once and counts the rest; the parent raises the first as a LogError at its
-next batch (the next ``write_state``, event, flush), or at ``close()``, which raises one not
-raised yet. Nothing blocks on a report: the child sends at most a few. The child counts the
-batches it has replayed in a page shared with the parent, and the parent waits once more than
-MAX_LAG_BATCHES (about 0.3 s of a flight's ticks) are unreplayed: an error the child meets
-reaches the flight within that bound, however busy the machine.
+next batch (a ``write_state`` that sends, an event, a flush), or at ``close()``, which raises
+one not raised yet. Nothing blocks on a report: the child sends at most a few. The child
+counts the batches it has replayed in a page shared with the parent, and the parent waits
+once more than MAX_LAG_BATCHES (about 0.3 s of a flight's ticks) are unreplayed: an error the
+child meets reaches the flight within that bound, however busy the machine.
 
 Processes (log/writer_zygote.py): the children are forked from a zygote, a single-threaded
 interpreter started once per process with the writer's modules imported, since forking the
@@ -94,19 +96,22 @@ from ude_offboard.log.writer_child import (
     MAX_LAG_BATCHES,
     META,
     PATH,
-    PIPE_BYTES,
     POSE,
     STATE,
     frame,
+    grow_pipe,
+    shared_page,
 )
-
-try:
-    import fcntl
-except ImportError:  # not on Windows, where there is no background writer anyway
-    fcntl = None  # type: ignore[assignment]
 
 CLOSE_TIMEOUT_S = 30.0  # close(): the child drains the pipe and finishes the file within this
 FLUSH_TIMEOUT_S = 10.0
+# The state records (one a control step) send the batch every STATE_BATCH of them, or once
+# STATE_BATCH_S have passed since the last send: a send (the pickling's fixed cost, a pipe
+# write: a system call) at every step cost the control thread ~6 us a step more, of ~55 for
+# a step's logging calls; a SIGKILL of the caller loses what was not sent, at most 4 steps
+# (20 ms of a 200 Hz flight).
+STATE_BATCH = 4
+STATE_BATCH_S = 0.02
 _HEADER = attrgetter("msgId", "seq", "srcSystem", "srcComponent")
 
 
@@ -153,6 +158,8 @@ class BackgroundLogWriter(ClosingWriter):
         self._clock_ns = clock_ns
         self._lock = threading.Lock()
         self._send_interval_ns = int(1.5 * flush_interval_s * 1e9)
+        self._state_batch_ns = int(STATE_BATCH_S * 1e9)
+        self._states = 0  # state records in the batch
         self._batch: list[tuple[Any, ...]] = []
         self._batch_t0: int | None = None  # log time of the batch's first frame or pose
         self._now = self._last_send_clock = clock_ns()  # the latest reading, at the last send
@@ -177,9 +184,9 @@ class BackgroundLogWriter(ClosingWriter):
             raise LogError(f"cannot create log file {self.path}: {e}", path=self.path) from e
         data_r, data_w = os.pipe()
         reply, child_reply = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        signal_fd = _shared_page()
+        signal_fd = shared_page()
         try:
-            _grow_pipe(data_w)
+            grow_pipe(data_w)
             # The child counts its replies in a shared page: checking for one costs a byte's
             # read, not a system call, at every batch.
             self._signal = mmap.mmap(signal_fd, mmap.PAGESIZE)
@@ -231,7 +238,8 @@ class BackgroundLogWriter(ClosingWriter):
         check_frame(direction, log_time_ns, publish_time_ns)
         data = bytes(frame)
         with self._lock:
-            self._check_open()
+            if self._closed:
+                self._check_open()
             snap = None if msg is None else self._snapshot(msg)
             clock = self._now = self._clock_ns()
             self._batch.append((FRAME, clock, "rx" if direction == "rx" else "tx",
@@ -241,21 +249,25 @@ class BackgroundLogWriter(ClosingWriter):
     def write_state(
         self, log_time_ns: int, state: Mapping[str, Any], publish_time_ns: int | None = None
     ) -> None:
-        """FlightLogWriter.write_state; sends the batch (once a control step)."""
+        """FlightLogWriter.write_state; sends the batch every STATE_BATCH records or
+        STATE_BATCH_S."""
         check_time(log_time_ns)
         if publish_time_ns is not None:
             check_time(publish_time_ns)
         payload = encode_record(state)
         with self._lock:
-            self._check_open()
+            if self._closed:
+                self._check_open()
             schema = None
             if not self._state_schema_sent:
                 schema = schemas.state_json_schema(state)
                 self._state_schema_sent = True
-            self._now = self._clock_ns()
-            self._batch.append((STATE, self._now, log_time_ns, payload, publish_time_ns,
-                                schema))
-            self._send()
+            clock = self._now = self._clock_ns()
+            self._batch.append((STATE, clock, log_time_ns, payload, publish_time_ns, schema))
+            self._states += 1
+            if (self._states >= STATE_BATCH
+                    or clock - self._last_send_clock >= self._state_batch_ns):
+                self._send()
 
     def write_event(self, log_time_ns: int, kind: str, text: str,
                     level: LogLevel = LogLevel.INFO, **fields: Any) -> None:
@@ -292,7 +304,8 @@ class BackgroundLogWriter(ClosingWriter):
         check_time(log_time_ns)
         pos, q = tuple(pos_ned_m), tuple(q_wxyz)
         with self._lock:
-            self._check_open()
+            if self._closed:
+                self._check_open()
             clock = self._now = self._clock_ns()
             self._batch.append((POSE, clock, log_time_ns,
                                 "actual" if which == "actual" else "reference", pos, q))
@@ -402,7 +415,7 @@ class BackgroundLogWriter(ClosingWriter):
         self._raise_reported()
 
     def _send_batch(self) -> None:
-        batch, self._batch, self._batch_t0 = self._batch, [], None
+        batch, self._batch, self._batch_t0, self._states = self._batch, [], None, 0
         self._last_send_clock = self._now
         try:
             data = frame(batch)
@@ -560,29 +573,6 @@ def _close_fds(data_w: int, reply: socket.socket, page: mmap.mmap) -> None:
     os.close(data_w)
     reply.close()
     page.close()
-
-
-def _shared_page() -> int:
-    """A file descriptor of one page of memory to share with the child."""
-    if hasattr(os, "memfd_create"):
-        fd = os.memfd_create("ude-log-writer", os.MFD_CLOEXEC)
-    else:
-        import tempfile
-
-        with tempfile.TemporaryFile() as f:
-            fd = os.dup(f.fileno())
-    os.ftruncate(fd, mmap.PAGESIZE)
-    return fd
-
-
-def _grow_pipe(fd: int) -> None:
-    setpipe = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux
-    if setpipe is None:
-        return
-    try:
-        fcntl.fcntl(fd, setpipe, PIPE_BYTES)
-    except OSError:  # above /proc/sys/fs/pipe-max-size: the default buffer does
-        pass
 
 
 SUPPORTED = hasattr(os, "fork") and hasattr(socket, "send_fds") and hasattr(socket, "AF_UNIX")
