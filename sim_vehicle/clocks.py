@@ -7,7 +7,8 @@ take in datagrams, advance one control period (the physics sub-steps inside the 
   again from now (counted in `overruns`) instead of racing to catch up.
 - `Lockstep`: after a tick's telemetry, wait for the next accepted setpoint (or a command
   that hands the flying to the autopilot, a LAND: the endpoint's `setpoint_arrived`), then
-  advance;
+  advance; a tick with no setpoint due (the vehicle flies itself) ends at the next datagram,
+  waited for `answer_wait_s` while the peer answers those ticks, else `free_tick_s`;
   after `timeout_s` of wall time without one, advance anyway (counted in
   `lockstep_timeouts`), so a dead companion still trips the offboard-loss failsafe. A tick
   whose telemetry had no ATTITUDE_QUATERNION (its rate lowered by SET_MESSAGE_INTERVAL)
@@ -37,9 +38,10 @@ class Ticker(Protocol):
         telemetry ended with ATTITUDE_QUATERNION (the message a companion answers)."""
         ...
 
-    def receive(self, timeout_s: float, stop_at_setpoint: bool) -> None:
+    def receive(self, timeout_s: float, stop_at_setpoint: bool) -> bool:
         """Wait up to `timeout_s` (or less) for datagrams and handle them; with
-        `stop_at_setpoint`, return right after the one that advanced the tick."""
+        `stop_at_setpoint`, return right after the one that advanced the tick. True when a
+        datagram came."""
         ...
 
     def setpoint_arrived(self) -> bool:
@@ -79,18 +81,24 @@ class Realtime:
 @dataclass(frozen=True)
 class Lockstep:
     timeout_s: float
-    # A tick with no setpoint due still takes this long (wall), so a vehicle that flies
-    # itself (landing after the companion's stop) runs at a few times real time instead of
-    # flooding a companion that still reads its telemetry.
+    # A tick with no setpoint due ends at the first datagram, or after this long (wall), so a
+    # vehicle that flies itself (landing after the companion's stop) runs at a few times real
+    # time instead of flooding a companion that still reads its telemetry...
     free_tick_s: float = 0.0
+    # ... and after this long while its peer answers such ticks (a lockstep companion sends a
+    # datagram a tick while the vehicle lands: the landing then runs at the loop's pace, the
+    # vehicle never ahead of the companion; docs/design.md §10).
+    answer_wait_s: float = 0.0
 
     def run(self, v: Ticker) -> None:
         stopping, begin_tick, receive, arrived, end_tick = (
             v.stopping, v.begin_tick, v.receive, v.setpoint_arrived, v.end_tick)
         monotonic = time.monotonic
+        free_s, answer_s = self.free_tick_s, max(self.answer_wait_s, self.free_tick_s)
+        answering = False  # the last free tick was answered
         while not stopping():
             if not begin_tick():
-                receive(self.free_tick_s, True)  # take what came, move on
+                answering = receive(answer_s if answering else free_s, True)
                 end_tick()
                 continue
             deadline = monotonic() + self.timeout_s

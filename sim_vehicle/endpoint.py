@@ -63,6 +63,7 @@ COUNTER_NAMES = (
 
 
 FREE_RUN_SPEEDUP = 5.0  # lockstep ticks that wait for no setpoint run at most 5x real time
+FREE_ANSWER_WAIT_S = 0.02  # ... unless the peer answers them (clocks.Lockstep.answer_wait_s)
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,8 @@ class SimVehicle:
         self._error: BaseException | None = None
         self.tick = 0
         self.t_us = 0
-        self._clock = (Lockstep(self.lockstep_timeout_s, free_tick_s=self.dt_s / FREE_RUN_SPEEDUP)
+        self._clock = (Lockstep(self.lockstep_timeout_s, free_tick_s=self.dt_s / FREE_RUN_SPEEDUP,
+                                answer_wait_s=FREE_ANSWER_WAIT_S)
                        if self.lockstep else Realtime(self.dt_s))
         self._tx = Outbox()  # frames to go out at the next flush
         self._mav = sender(self._tx)
@@ -318,14 +320,17 @@ class SimVehicle:
         a = self.autopilot
         return a.flies_itself or (self._was_armed and not a.armed)
 
-    def receive(self, timeout_s: float, stop_at_setpoint: bool) -> None:
+    def receive(self, timeout_s: float, stop_at_setpoint: bool) -> bool:
+        came = False
         for data, addr in self._transport.receive(timeout_s):
             if self._stop.is_set():
-                return
+                return came
+            came = True
             with self._lock:
                 self.handle_datagram(data, addr)
                 if stop_at_setpoint and self.setpoint_arrived():
-                    return
+                    return True
+        return came
 
     def setpoint_arrived(self) -> bool:
         """The tick is answered: a setpoint that advances it, or a command that handed the

@@ -41,3 +41,21 @@ def test_the_first_setpoint_answers_the_tick_that_brought_prestream(tmp_path) ->
                    if e["kind"] == "state" and e["text"].endswith("-> PRESTREAM"))
     first = log.decoded("tx", "SET_ATTITUDE_TARGET")[0].value["time_boot_ms"]
     assert first == round(entered * 1000)
+
+
+def test_the_landing_after_the_stop_is_answered_tick_by_tick(tmp_path) -> None:
+    # The vehicle lands by itself after the companion's LAND, its ticks ending at the next
+    # datagram: a heartbeat answers each of them (docs/design.md §10), so the landing runs
+    # at the loop's pace. Every tick the companion received while STOPPING has its answer.
+    path = tmp_path / "land.mcap"
+    res = fly_simulated({"mission": "hover", "duration_s": 1.0, "log_path": str(path)},
+                        "hover", seed=0, lockstep=True)
+    assert res.passed, res.reason
+    log = read_log(str(path))
+    stopping = next(e["t_s"] for e in log.events()
+                    if e["kind"] == "state" and e["text"].endswith("-> STOPPING"))
+    landing = [m.value["t_s"] for m in log.messages("/ude/state") if m.value["t_s"] > stopping]
+    assert len(landing) > 200  # the touchdown and the disarm take a few seconds
+    publish_s = [m.publish_time_ns * 1e-9 for m in log.decoded("tx", "HEARTBEAT")]
+    answered = [t for t in publish_s if t > stopping]
+    assert len(answered) >= len(landing) - 1  # the last record may be the one that ends it

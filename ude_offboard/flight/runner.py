@@ -56,7 +56,7 @@ from ude_offboard.flight.verdict import (
 from ude_offboard.link import Link, OffboardSession, SessionConfig, get_profile
 from ude_offboard.link.connection import parse_connection
 from ude_offboard.link.serial_budget import check_serial_budget
-from ude_offboard.link.session_events import EventKind
+from ude_offboard.link.session_events import EventKind, SessionState
 from ude_offboard.log import FlightLogWriter
 
 SILENT_LINK_S = 10.0  # the link went silent for this long (wall clock): give up
@@ -105,6 +105,9 @@ class Runner:
         # Events seen outside the link, polled every loop (the simulated vehicle's touchdowns).
         self.external_events = external_events
         self._vehicle_t_s = 0.0
+        self._frames_sent = 0
+        # (ticks received, frames sent) when the session began STOPPING (lockstep answers)
+        self._landing_base: tuple[int, int] | None = None
         self.spec = spec
         self.params = params
         self.link = link
@@ -268,6 +271,8 @@ class Runner:
             if self.session.vehicle_id is not None:
                 self.result.vehicle_seen = True
             self._send(self.session.tick(self._now(time.monotonic())))
+            if self._on_vehicle_clock and self.session.state is SessionState.STOPPING:
+                self._answer_landing_ticks()
             self._events()
             if self.external_events is not None:
                 for t_s, kind, text in self.external_events():
@@ -311,8 +316,23 @@ class Runner:
             self._vehicle_t_s = t
 
     def _send(self, out: list) -> None:
+        if out and self._landing_base is None and self.session.state is SessionState.STOPPING:
+            self._landing_base = (self.session.new_ticks, self._frames_sent)
         for m in out:
             self.link.send(m)
+        self._frames_sent += len(out)
+
+    def _answer_landing_ticks(self) -> None:
+        """Lockstep, the vehicle landing by itself after the stop: its tick ends at the next
+        datagram (docs/design.md §10). One datagram a tick keeps the landing at the loop's
+        pace with the vehicle never ahead: a heartbeat for a tick received since the stop
+        that no datagram has answered (the LAND answered one before its telemetry came, a
+        periodic heartbeat answers one)."""
+        if self._landing_base is None:
+            self._landing_base = (self.session.new_ticks, self._frames_sent)
+        ticks, sent = self._landing_base
+        if self.session.new_ticks - ticks > self._frames_sent - sent:
+            self._send([self.session.heartbeat()])
 
     def _step(self, sample: Any, msg: Any, now: float) -> None:
         if not sample.new_tick:

@@ -235,7 +235,7 @@ class OffboardSession:
         if st is SessionState.STOPPED:
             return out
         if now_s >= self._next_hb_tx:
-            out.append(self._heartbeat())
+            out.append(self.heartbeat())
             self._next_hb_tx = now_s + self.config.heartbeat_period_s
         if st is SessionState.WAIT_VEHICLE or st is SessionState.FAILSTOP:
             return out
@@ -365,7 +365,7 @@ class OffboardSession:
         s = self._latest
         return "no telemetry" if s is None else (",".join(sorted(s.flags)) or "none")
 
-    def _heartbeat(self) -> Any:
+    def heartbeat(self) -> Any:
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink.MAV_STATE_ACTIVE, 3)
