@@ -162,7 +162,8 @@ def test_spoofed_telemetry_and_heartbeats_from_another_address_change_nothing(tm
 
 
 def test_telemetry_cut_to_50_hz_mid_flight(tmp_path, monkeypatch) -> None:
-    """A ground station asks the vehicle for 50 Hz telemetry 8 s into the flight."""
+    """A ground station asks the vehicle for 50 Hz telemetry 6 s into the flight (its thread
+    runs on the wall clock: checked from 14 s on, 8 simulated seconds of margin)."""
     from sim_vehicle.endpoint import SimVehicle
 
     sims: list[SimVehicle] = []
@@ -179,7 +180,7 @@ def test_telemetry_cut_to_50_hz_mid_flight(tmp_path, monkeypatch) -> None:
         while not sims and not done.is_set():
             time.sleep(0.01)
         sim = sims[0]
-        sim.wait_until(lambda s: s.t_s > 8.0, timeout_s=60.0)
+        sim.wait_until(lambda s: s.t_s > 6.0, timeout_s=60.0)
         gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
         host, port = sim.local_address
@@ -202,7 +203,7 @@ def test_telemetry_cut_to_50_hz_mid_flight(tmp_path, monkeypatch) -> None:
         t.join(5)
     snap = sims[0].snapshot()
     records = read_log(str(log)).state_records()
-    late = [r["t_s"] for r in records if r["active"] and r["t_s"] > 12.0]
+    late = [r["t_s"] for r in records if r["active"] and r["t_s"] > 14.0]
     gaps = [b - a for a, b in itertools.pairwise(late)]
     assert gaps and min(gaps) > 0.015  # the vehicle did slow down to 50 Hz
     # Completes (tracking at 50 Hz) or stops cleanly: never a crash.

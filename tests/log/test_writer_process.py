@@ -121,7 +121,7 @@ def test_a_lockstep_flight_s_calls_write_the_same_bytes(tmp_path: Path, monkeypa
         def __getattribute__(self, name: str) -> Any:
             value = super().__getattribute__(name)
             if name in ("write_frame", "write_state", "write_event", "write_path",
-                        "write_pose", "write_json_metadata"):
+                        "write_pose", "write_json_metadata", "flush"):
                 def record(*args: Any, **kwargs: Any) -> Any:
                     calls.append((name, copy.deepcopy(args), copy.deepcopy(kwargs)))
                     return value(*args, **kwargs)
@@ -140,7 +140,8 @@ def test_a_lockstep_flight_s_calls_write_the_same_bytes(tmp_path: Path, monkeypa
                          "log_path": str(flown)}, "hover", lockstep=True)
     assert res.passed, res.reason
     assert len(opened) == 1 and {n for n, _, _ in calls} >= {
-        "write_frame", "write_state", "write_pose", "write_event", "write_json_metadata"}
+        "write_frame", "write_state", "write_pose", "write_event", "write_json_metadata",
+        "flush"}
     again = tmp_path / "again.mcap"
     with BackgroundLogWriter(again, clock_ns=lambda: 0, **opened[0]) as log:
         for name, args, kwargs in calls:
@@ -303,7 +304,8 @@ def test_a_flight_whose_log_fails_does_not_return_a_result() -> None:
     with pytest.raises(LogError, match="No space left") as raised:
         fly_simulated({"mission": "hover", "duration_s": 2.0, "output": "actuator",
                        "log_path": "/dev/full"}, "hover", lockstep=True)
-    # raised at a write, the flight stopped; its close() raised the errors since
+    # raised before the vehicle armed (the runner flushes the log then, and a background
+    # writer's error cannot lag behind a flush), the flight stopped; close() raised the rest
     assert isinstance(raised.value.__context__, LogError)
 
 

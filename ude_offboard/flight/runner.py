@@ -106,6 +106,7 @@ class Runner:
         self.external_events = external_events
         self._vehicle_t_s = 0.0
         self._frames_sent = 0
+        self._log_unchecked = True  # the log is flushed once, before the vehicle arms
         # (ticks received, frames sent) when the session began STOPPING (lockstep answers)
         self._landing_base: tuple[int, int] | None = None
         self.spec = spec
@@ -273,6 +274,12 @@ class Runner:
             self._send(self.session.tick(self._now(time.monotonic())))
             if self._on_vehicle_clock and self.session.state is SessionState.STOPPING:
                 self._answer_landing_ticks()
+            if self._log_unchecked and self.session.state is SessionState.ARMING:
+                # A log that cannot be written (a full disk) stops the flight before the
+                # vehicle arms: when flush returns, all given so far is in the file.
+                self._log_unchecked = False
+                if self.log is not None:
+                    self.log.flush()
             self._events()
             if self.external_events is not None:
                 for t_s, kind, text in self.external_events():
