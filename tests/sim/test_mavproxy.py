@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import threading
 import time
+from collections.abc import Callable
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -26,11 +27,16 @@ class _Output:
         for line in proc.stdout:
             self.lines.append(line.rstrip())
 
-    def wait_for(self, text: str, timeout_s: float = 10.0) -> bool:
+    def wait_for(self, text: str, timeout_s: float = 10.0,
+                 every_poll: Callable[[], object] | None = None) -> bool:
+        """Wait for a line holding `text`; `every_poll` runs at each look (e.g. a setpoint,
+        so the vehicle's offboard-loss failsafe does not trip on a busy machine)."""
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             if any(text in line for line in self.lines):
                 return True
+            if every_poll is not None:
+                every_poll()
             time.sleep(0.05)
         return False
 
@@ -72,8 +78,12 @@ def test_mavproxy_routes_and_sees_mode_and_arming(sim_factory, companion_factory
         assert (ack.target_system, ack.target_component) == (1, 191)
         ack = _stream_until_ack(c, 400, 1.0)
         assert ack is not None and ack.result == 0
-        assert out.wait_for("ARMED"), out.lines
-        assert out.wait_for("OFFBOARD"), out.lines
+        # Armed in OFFBOARD: the setpoint stream goes on while MAVProxy reports it.
+        def streaming() -> None:
+            c.setpoint(thrust=0.0)
+
+        assert out.wait_for("ARMED", every_poll=streaming), out.lines
+        assert out.wait_for("OFFBOARD", every_poll=streaming), out.lines
         s = sim.snapshot()
         assert s.armed and s.mode == "OFFBOARD"
 
