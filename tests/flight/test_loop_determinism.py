@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
 from ude_offboard.flight.simulated import fly_simulated
-from ude_offboard.log import read_log
+from ude_offboard.log import FlightLogContents, read_log
 
 
 def _flight(path, seed: int, placement: str = "free") -> tuple[list[dict], list[bytes]]:
@@ -28,34 +30,38 @@ def test_same_seed_same_flight_other_seed_other_wind(tmp_path) -> None:
     assert c_states != a_states
 
 
-def test_the_first_setpoint_answers_the_tick_that_brought_prestream(tmp_path) -> None:
+@pytest.fixture(scope="module")
+def hover_log(tmp_path_factory: pytest.TempPathFactory) -> FlightLogContents:
+    """One lockstep hover with its log, read by the tests below."""
+    path = tmp_path_factory.mktemp("hover") / "h.mcap"
+    res = fly_simulated({"mission": "hover", "duration_s": 1.0, "log_path": str(path)},
+                        "hover", seed=0, lockstep=True)
+    assert res.passed, res.reason
+    return read_log(str(path))
+
+
+def _entered(log: FlightLogContents, state: str) -> float:
+    """The vehicle time at which the session entered `state`."""
+    return next(e["t_s"] for e in log.events()
+                if e["kind"] == "state" and e["text"].endswith(f"-> {state}"))
+
+
+def test_the_first_setpoint_answers_the_tick_that_brought_prestream(hover_log) -> None:
     # The CONFIGURE replies arrive while the lockstep vehicle waits on its first tick: the
     # session answers that tick on entering PRESTREAM (docs/design.md §9) instead of leaving
     # the vehicle to wait out its timeout.
-    path = tmp_path / "h.mcap"
-    res = fly_simulated({"mission": "hover", "duration_s": 1.0, "log_path": str(path)},
-                        "hover", seed=0, lockstep=True)
-    assert res.passed, res.reason
-    log = read_log(str(path))
-    entered = next(e["t_s"] for e in log.events()
-                   if e["kind"] == "state" and e["text"].endswith("-> PRESTREAM"))
-    first = log.decoded("tx", "SET_ATTITUDE_TARGET")[0].value["time_boot_ms"]
-    assert first == round(entered * 1000)
+    first = hover_log.decoded("tx", "SET_ATTITUDE_TARGET")[0].value["time_boot_ms"]
+    assert first == round(_entered(hover_log, "PRESTREAM") * 1000)
 
 
-def test_the_landing_after_the_stop_is_answered_tick_by_tick(tmp_path) -> None:
+def test_the_landing_after_the_stop_is_answered_tick_by_tick(hover_log) -> None:
     # The vehicle lands by itself after the companion's LAND, its ticks ending at the next
     # datagram: a heartbeat answers each of them (docs/design.md §10), so the landing runs
     # at the loop's pace. Every tick the companion received while STOPPING has its answer.
-    path = tmp_path / "land.mcap"
-    res = fly_simulated({"mission": "hover", "duration_s": 1.0, "log_path": str(path)},
-                        "hover", seed=0, lockstep=True)
-    assert res.passed, res.reason
-    log = read_log(str(path))
-    stopping = next(e["t_s"] for e in log.events()
-                    if e["kind"] == "state" and e["text"].endswith("-> STOPPING"))
-    landing = [m.value["t_s"] for m in log.messages("/ude/state") if m.value["t_s"] > stopping]
+    stopping = _entered(hover_log, "STOPPING")
+    landing = [m.value["t_s"] for m in hover_log.messages("/ude/state")
+               if m.value["t_s"] > stopping]
     assert len(landing) > 200  # the touchdown and the disarm take a few seconds
-    publish_s = [m.publish_time_ns * 1e-9 for m in log.decoded("tx", "HEARTBEAT")]
+    publish_s = [m.publish_time_ns * 1e-9 for m in hover_log.decoded("tx", "HEARTBEAT")]
     answered = [t for t in publish_s if t > stopping]
     assert len(answered) >= len(landing) - 1  # the last record may be the one that ends it

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -10,6 +11,21 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from ude_offboard.log import FlightLogWriter
 
 T0_NS = 1_765_000_000_000_000_000  # a UNIX time in 2025, ns
+
+
+def running(pid: int) -> bool:
+    """The process exists and is not a zombie (a zombie is reaped by its parent soon)."""
+    if not os.path.isdir("/proc/self"):  # no procfs: zombies count as running
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
 
 
 class _Capture:

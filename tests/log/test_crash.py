@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from log_testkit import running
 
 from ude_offboard.log import read_log
 from ude_offboard.log.writer_process import STATE_BATCH
@@ -63,21 +64,6 @@ _CHILD = textwrap.dedent(
 )
 
 
-def _running(pid: int) -> bool:
-    """The process exists and is not a zombie (a zombie is reaped by its parent soon)."""
-    if not os.path.isdir("/proc/self"):  # no procfs: zombies count as running
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return False
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rpartition(")")[2].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
 @pytest.mark.skipif(sys.platform == "win32", reason="SIGKILL")
 @pytest.mark.parametrize(("mode", "writer"), [("full", "sync"), ("frames", "sync"),
                                               ("full", "background"),
@@ -112,9 +98,9 @@ def test_sigkill_loses_at_most_about_one_second(tmp_path: Path, mode: str, write
     try:
         if "writer" in pids:  # the writer's child finishes the file on its own
             deadline = time.monotonic() + 10.0
-            while _running(pids["writer"]) and time.monotonic() < deadline:
+            while running(pids["writer"]) and time.monotonic() < deadline:
                 time.sleep(0.02)
-            assert not _running(pids["writer"]), "the writer process did not finish"
+            assert not running(pids["writer"]), "the writer process did not finish"
     finally:
         if "sleeper" in pids:
             os.kill(pids["sleeper"], signal.SIGKILL)

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from log_testkit import T0_NS, Sender, companion_setpoint, vehicle_tick
+from log_testkit import T0_NS, Sender, companion_setpoint, running, vehicle_tick
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ude_offboard.errors import LogError
@@ -39,21 +39,6 @@ class Clock:
 
     def __call__(self) -> int:
         return self.t
-
-
-def _running(pid: int) -> bool:
-    """The process exists and is not a zombie (a zombie is reaped by its parent soon)."""
-    if not os.path.isdir("/proc/self"):  # no procfs: zombies count as running
-        try:
-            os.kill(pid, 0)
-        except ProcessLookupError:
-            return False
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rpartition(")")[2].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
 
 
 def _script(log: Any, clock: Clock, ticks: int) -> None:
@@ -205,10 +190,10 @@ def test_a_flight_logs_in_the_background_and_leaves_no_process(tmp_path: Path) -
 def test_close_joins_the_child_and_shutdown_stops_the_zygote(tmp_path: Path) -> None:
     log = BackgroundLogWriter(tmp_path / "a.mcap")
     pid = log.pid
-    assert pid is not None and _running(pid)
+    assert pid is not None and running(pid)
     log.write_state(T0_NS, {"x": 1})
     log.close()
-    assert not _running(pid)
+    assert not running(pid)
     assert writer_zygote._zygote is not None
     zygote = writer_zygote._zygote[0]
     writer_zygote.shutdown()
@@ -223,7 +208,7 @@ def test_shutdown_closes_writers_left_open(tmp_path: Path) -> None:
     log.write_state(T0_NS, {"x": 1})
     pid = log.pid
     writer_zygote.shutdown()  # what runs at exit
-    assert log.closed and pid is not None and not _running(pid)
+    assert log.closed and pid is not None and not running(pid)
     assert not read_log(tmp_path / "open.mcap").truncated
 
 

@@ -105,9 +105,8 @@ class Runner:
         # Events seen outside the link, polled every loop (the simulated vehicle's touchdowns).
         self.external_events = external_events
         self._vehicle_t_s = 0.0
-        self._frames_sent = 0
         self._log_unchecked = True  # the log is flushed once, before the vehicle arms
-        # (ticks received, frames sent) when the session began STOPPING (lockstep answers)
+        # (ticks received, link frames sent) when the session began STOPPING (lockstep answers)
         self._landing_base: tuple[int, int] | None = None
         self.spec = spec
         self.params = params
@@ -324,10 +323,9 @@ class Runner:
 
     def _send(self, out: list) -> None:
         if out and self._landing_base is None and self.session.state is SessionState.STOPPING:
-            self._landing_base = (self.session.new_ticks, self._frames_sent)
+            self._landing_base = (self.session.new_ticks, self.link.counters.tx_frames)
         for m in out:
             self.link.send(m)
-        self._frames_sent += len(out)
 
     def _answer_landing_ticks(self) -> None:
         """Lockstep, the vehicle landing by itself after the stop: its tick ends at the next
@@ -335,10 +333,11 @@ class Runner:
         pace with the vehicle never ahead: a heartbeat for a tick received since the stop
         that no datagram has answered (the LAND answered one before its telemetry came, a
         periodic heartbeat answers one)."""
+        sent_now = self.link.counters.tx_frames
         if self._landing_base is None:
-            self._landing_base = (self.session.new_ticks, self._frames_sent)
+            self._landing_base = (self.session.new_ticks, sent_now)
         ticks, sent = self._landing_base
-        if self.session.new_ticks - ticks > self._frames_sent - sent:
+        if self.session.new_ticks - ticks > sent_now - sent:
             self._send([self.session.heartbeat()])
 
     def _step(self, sample: Any, msg: Any, now: float) -> None:

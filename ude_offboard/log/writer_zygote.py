@@ -53,14 +53,13 @@ _lock = threading.Lock()
 _zygote: tuple[subprocess.Popen[bytes], socket.socket, int] | None = None  # (proc, sock, pid)
 LIVE: weakref.WeakSet[Writer] = weakref.WeakSet()  # the open writers, closed at exit
 _hooks_installed = False
-_child_cpus: frozenset[int] | None = None  # where new children run (None: as the zygote)
+_child_cpus: frozenset[int] | None = None  # where new children run (place_children)
 
 
 def place_children(cpus: frozenset[int] | None) -> None:
     """Run the children forked from now on on ``cpus`` (None: on the CPUs of the thread that
-    opens the log).
-    A lockstep flight keeps its own threads on one CPU and its log writer off it
-    (flight/cpu_placement.py)."""
+    opens the log). A lockstep flight keeps its own threads on one CPU and its log writer
+    off it (flight/cpu_placement.py)."""
     global _child_cpus
     _child_cpus = cpus
 
